@@ -1,0 +1,90 @@
+"""Build MuJoCo models of the cervix from the MJCF files and a parameter set.
+
+The XML in ``models/`` is the default variant and loads on its own; every other parameter
+set is applied here with ``mujoco.MjSpec`` (never by editing XML text), so one code path
+builds any variant. Joint names follow the paper: R1, P1, P2, R2 (suffixed per arm in the
+full model).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from cervixmj.params import Params
+
+_PACKAGE_MODELS = Path(__file__).resolve().parent / "models"  # wheel installs
+_REPO_MODELS = Path(__file__).resolve().parent.parent / "models"  # source checkouts
+MODELS_DIR = _PACKAGE_MODELS if _PACKAGE_MODELS.is_dir() else _REPO_MODELS
+QUARTER_XML = MODELS_DIR / "cervix_quarter.xml"
+
+
+@dataclasses.dataclass(frozen=True)
+class Arm:
+    """Addresses of one quarter arm's joints in a compiled model."""
+
+    r1: int  # dof (= qpos) address of the pin joint at the anchor
+    p1: int  # lateral slide: opening radius minus s_init
+    p2: int  # axial slide: effacement
+    r2: int  # pin joint at the inner os
+    jnt_r1: int
+    jnt_p1: int
+
+    @classmethod
+    def find(cls, model: mujoco.MjModel, suffix: str = "") -> Arm:
+        def jnt(name: str) -> int:
+            return model.joint(name + suffix).id
+
+        def adr(name: str) -> int:
+            return int(model.jnt_dofadr[jnt(name)])
+
+        return cls(adr("R1"), adr("P1"), adr("P2"), adr("R2"), jnt("R1"), jnt("P1"))
+
+
+def apply_arm(spec: mujoco.MjSpec, p: Params, suffix: str = "") -> None:
+    """Set one arm's geometry, mass, damping and regularisation from the parameters.
+
+    The arm's local frame has x pointing away from the canal axis; the anchor R1 sits at
+    radius l + s_init and the link points back to the axis (Eq. 4).
+    """
+    l, s0, m = p.wall_thickness_m, p.initial_opening_m, p.arm_mass_kg
+    arm = spec.body("arm" + suffix)
+    arm.pos[0] = l + s0
+    arm.ipos = [-l / 2.0, 0.0, 0.0]
+    arm.mass = m
+    j_zz = m * l**2 / 12.0  # Eq. 5: thin rod about its centre
+    arm.inertia = [1e-3 * j_zz, j_zz, j_zz]
+    spec.geom("wall" + suffix).fromto = [0.0, 0.0, 0.0, -l, 0.0, 0.0]
+    spec.site("arm_tip" + suffix).pos = [-l, 0.0, 0.0]
+    spec.body("lateral" + suffix).pos[0] = s0
+    spec.joint("R1" + suffix).damping[0] = p.pin_damping
+    spec.joint("P1" + suffix).damping[0] = p.slide_damping
+    # Regularisation (models/README.md): every joint gets the time constant
+    # armature_time_s against the arm's damping; the sliders see it through the lever l.
+    rot = p.armature_time_s * p.pin_damping
+    for name, armature in (("R1", rot), ("R2", rot), ("P1", rot / l**2), ("P2", rot / l**2)):
+        spec.joint(name + suffix).armature = armature
+
+
+def quarter_spec(p: Params) -> mujoco.MjSpec:
+    spec = mujoco.MjSpec.from_file(str(QUARTER_XML))
+    apply_arm(spec, p)
+    spec.option.timestep = p.timestep_s
+    spec.option.gravity = [0.0, 0.0, -p.gravity_m_per_s2]
+    return spec
+
+
+def build_quarter(p: Params) -> mujoco.MjModel:
+    return quarter_spec(p).compile()
+
+
+def eq4_closure_error_m(data: mujoco.MjData, arm: Arm, p: Params) -> np.ndarray:
+    """Largest |row| of Eq. 4 rows 1-2 (metres) and row 3 (dimensionless) for one arm."""
+    from cervixmj.kinematics import eq4_residual
+
+    q = data.qpos
+    return np.abs(eq4_residual(q[arm.r1], q[arm.r2], p.initial_opening_m + q[arm.p1], q[arm.p2],
+                               p.wall_thickness_m, p.initial_opening_m))

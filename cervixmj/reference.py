@@ -1,0 +1,145 @@
+"""Independent reference: the quarter model reduced to one degree of freedom, solved by scipy.
+
+With theta = theta_R1 the only coordinate (kinematics.py), virtual work of Eq. 6's loads gives
+
+    I theta'' = (F_t + m g / 2) l cos(theta) - K1 theta - B1 theta'
+                - (K2 (s_P1 - s_init) + B2 s_P1') l sin(theta),    I = J_zz + m (l/2)^2,
+
+with the controller evaluated on the state itself (no algebraic loop: the rate is l sin(theta)
+theta'). The system is stiff (I/B1 ~ 1e-7 s), hence Radau. This module shares only the
+parameters, the ramps and the feedback law with the MuJoCo path, so it can judge it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from cervixmj import control, kinematics
+from cervixmj.params import Params
+from cervixmj.trajectory import Trajectory, sample_times, summarize
+
+
+class ReducedQuarter:
+    """Right-hand side of the reduced equation for one parameter set and scenario."""
+
+    def __init__(self, p: Params, scenario: str):
+        self.p = p
+        self.g1, self.g2 = control.gains(p, scenario)
+        self.l = p.wall_thickness_m
+        self.s0 = p.initial_opening_m
+        m = p.arm_mass_kg
+        self.inertia = m * self.l**2 / 12.0 + m * (self.l / 2.0) ** 2
+        self.gravity_force = m * p.gravity_m_per_s2 / 2.0  # weight at the link's mid-point
+
+    def rate_error(self, t: float, theta: float, omega: float) -> float:
+        rate = self.l * np.sin(theta) * omega * control.M_PER_S_TO_CM_PER_H
+        return rate - control.desired_radius_rate_cm_per_h(self.p, t)
+
+    def springs(self, t: float, theta: float, omega: float) -> tuple[float, float]:
+        return control.spring_constants(self.g1, self.g2, self.rate_error(t, theta, omega))
+
+    def rhs(self, t: float, y: np.ndarray, springs_on: bool) -> np.ndarray:
+        """One smooth branch of the clamped law: springs off (K = 0) or on (K = G e, unclamped)."""
+        theta, omega = y
+        p, l = self.p, self.l
+        e = self.rate_error(t, theta, omega) if springs_on else 0.0
+        k1, k2 = self.g1 * e, self.g2 * e
+        s, c = np.sin(theta), np.cos(theta)
+        drive = (control.arm_traction_N(p, t) + self.gravity_force) * l * c
+        slide = (k2 * l * (1.0 - c) + p.slide_damping * l * s * omega) * l * s
+        torque = drive - k1 * theta - p.pin_damping * omega - slide
+        return np.array([omega, torque / self.inertia])
+
+
+def solve(p: Params, scenario: str = "pin", rtol: float = 1e-8) -> Trajectory:
+    """Run one induction with the reduced model; same outputs as :func:`cervixmj.simulate`."""
+    m = ReducedQuarter(p, scenario)
+    t_end = p.max_time_h * 3600.0
+    # Full dilation: the opening radius reaches the stop diameter's half.
+    stop_radius = p.full_dilation_cm / 200.0
+
+    def full(t: float, y: np.ndarray) -> float:
+        return kinematics.opening_radius(y[0], m.l, m.s0) - stop_radius
+
+    full.terminal = True
+    full.direction = 1.0
+    tic = time.perf_counter()
+    sol = _integrate_piecewise(m, t_end, full, rtol)
+    wall = time.perf_counter() - tic
+    end_reason = "full_dilation" if sol.status == 1 else "max_time"
+    end_s = float(sol.t[-1])
+
+    t = sample_times(end_s, p.sample_interval_s)
+    theta, omega = sol.sol(t)
+    k_steps = np.array([m.springs(ti, *yi) for ti, yi in zip(sol.t, sol.y.T)])
+    k_samples = np.array([m.springs(ti, th, om) for ti, th, om in zip(t, theta, omega)])
+    radius_rate = m.l * np.sin(theta) * omega * control.M_PER_S_TO_CM_PER_H
+    columns = {
+        "time_s": t,
+        "dilation_cm": 200.0 * kinematics.opening_radius(theta, m.l, m.s0),
+        "effacement_cm": 100.0 * kinematics.effacement(theta, m.l),
+        "dilation_rate_cm_per_h": 2.0 * radius_rate,
+        "desired_rate_cm_per_h": 2.0 * control.desired_radius_rate_cm_per_h(p, t),
+        "k1_Nm_per_rad": k_samples[:, 0],
+        "k2_N_per_m": k_samples[:, 1],
+        "traction_N": control.arm_traction_N(p, t),
+    }
+    summary = summarize(columns, model="quarter", scenario=scenario, params=p, end_time_s=end_s,
+                        end_reason=end_reason, max_k1=max(k_steps[:, 0].max(), k_samples[:, 0].max()),
+                        max_k2=max(k_steps[:, 1].max(), k_samples[:, 1].max()),
+                        wall_time_s=wall, solver="reference-radau")
+    return Trajectory(columns, summary)
+
+
+class _Piecewise:
+    """Concatenated ``solve_ivp`` segments: ``t``, ``y`` (all steps) and dense ``sol(t)``."""
+
+    def __init__(self, segments: list):
+        self.segments = segments
+        self.t = np.concatenate([s.t for s in segments])
+        self.y = np.concatenate([s.y for s in segments], axis=1)
+        self.status = segments[-1].status
+        self.breaks = np.array([s.t[-1] for s in segments])
+
+    def sol(self, t: np.ndarray) -> np.ndarray:
+        idx = np.minimum(np.searchsorted(self.breaks, t), len(self.segments) - 1)
+        out = np.empty((2, len(t)))
+        for i, seg in enumerate(self.segments):
+            sel = idx == i
+            if sel.any():
+                out[:, sel] = seg.sol(t[sel])
+        return out
+
+
+def _integrate_piecewise(m: ReducedQuarter, t_end: float, full, rtol: float) -> _Piecewise:
+    """Radau on one smooth branch of the clamp K = G max(e, 0) at a time, switching at e = 0.
+
+    The clamp makes the right-hand side non-smooth exactly where the rate error changes
+    sign. A stiff solver stepping over that kink fails its error test before any event is
+    seen (observed near full dilation, where traction can no longer keep up with the desired
+    rate), so each segment integrates one branch, extended smoothly past the kink, and an
+    event at e = 0 hands over to the other branch.
+    """
+    def crossing(t: float, y: np.ndarray) -> float:
+        return m.rate_error(t, y[0], y[1])
+
+    crossing.terminal = True
+    t0, y0, segments = 0.0, np.zeros(2), []
+    springs_on = False  # at rest the measured rate is not above the desired one
+    while True:
+        crossing.direction = -1.0 if springs_on else 1.0
+        seg = solve_ivp(lambda t, y, on=springs_on: m.rhs(t, y, on), (t0, t_end), y0,
+                        method="Radau", rtol=rtol, atol=[1e-12, 1e-12],
+                        events=(full, crossing), dense_output=True)
+        if seg.status < 0:
+            raise RuntimeError(f"reference solver failed at t = {seg.t[-1]:.1f} s: {seg.message}")
+        segments.append(seg)
+        if seg.status == 0 or len(seg.t_events[0]):
+            return _Piecewise(segments)
+        t0, y0 = seg.t_events[1][0], seg.y_events[1][0]
+        springs_on = not springs_on
+        if len(segments) > 1000:
+            raise RuntimeError("reference solver: the rate error chatters around zero")
