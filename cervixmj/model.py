@@ -12,7 +12,6 @@ import dataclasses
 from pathlib import Path
 
 import mujoco
-import numpy as np
 
 from cervixmj.params import Params
 
@@ -79,12 +78,3 @@ def quarter_spec(p: Params) -> mujoco.MjSpec:
 
 def build_quarter(p: Params) -> mujoco.MjModel:
     return quarter_spec(p).compile()
-
-
-def eq4_closure_error_m(data: mujoco.MjData, arm: Arm, p: Params) -> np.ndarray:
-    """Largest |row| of Eq. 4 rows 1-2 (metres) and row 3 (dimensionless) for one arm."""
-    from cervixmj.kinematics import eq4_residual
-
-    q = data.qpos
-    return np.abs(eq4_residual(q[arm.r1], q[arm.r2], p.initial_opening_m + q[arm.p1], q[arm.p2],
-                               p.wall_thickness_m, p.initial_opening_m))

@@ -15,7 +15,7 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
-from cervixmj import control
+from cervixmj import control, kinematics
 from cervixmj.model import Arm, build_quarter
 from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory, sample_times, summarize
@@ -76,12 +76,15 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
     if model not in MODELS:
         raise ValueError(f"model {model!r}: must be one of {', '.join(MODELS)}")
     sim = QuarterInduction(p, scenario)
+    arm = sim.arms[0]
+    qadr = [arm.r1, arm.p1, arm.p2, arm.r2]
     law = control.ImplicitLaw(len(sim.arms))
     h = p.timestep_s
     n_max = int(np.ceil(p.max_time_h * 3600.0 / h - 1e-9))
-    log = np.zeros((n_max + 1, 7))  # t, dilation, effacement, rate, desired, k1, k2
-    log[0, 1:3] = sim.dilation_cm()[0], sim.effacement_cm()[0]
-    stop_cm = p.full_dilation_cm
+    # Every step: t, the four joint positions, radius rate, desired radius rate, e.
+    log = np.zeros((n_max + 1, 8))
+    log[0, 1:5] = sim.data.qpos[qadr]
+    stop_m = p.full_dilation_cm / 200.0 - p.initial_opening_m  # on qpos[P1]
     end_reason, n = "max_time", 0
     tic = time.perf_counter()
     for n in range(1, n_max + 1):
@@ -90,14 +93,13 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
         desired = control.desired_radius_rate_cm_per_h(p, t_next)
         sim.save()
         e = law.solve(sim.probe, desired)
-        dil = sim.dilation_cm()[0]
-        log[n] = (t_next, dil, sim.effacement_cm()[0], sim.radius_rates_cm_per_h()[0],
-                  desired, sim.g1 * e[0], sim.g2 * e[0])
+        q = sim.data.qpos[qadr]
+        log[n] = (t_next, *q, sim.radius_rates_cm_per_h()[0], desired, e[0])
         if progress is not None and n % 500 == 0:
             progress(t_next)
-        if not np.isfinite(dil):
+        if not np.isfinite(q).all():
             raise RuntimeError(f"simulation diverged at t = {t_next:.0f} s")
-        if dil >= stop_cm:
+        if q[1] >= stop_m:
             end_reason = "full_dilation"
             break
     wall = time.perf_counter() - tic
@@ -105,19 +107,37 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
     end_s = float(log[-1, 0])
     if end_reason == "full_dilation":
         # Stop exactly at the threshold, interpolating within the last step.
-        (t0, d0), (t1, d1) = log[-2, :2], log[-1, :2]
-        end_s = float(t0 + (stop_cm - d0) / (d1 - d0) * (t1 - t0))
-    t = sample_times(end_s, p.sample_interval_s)
-    columns = {"time_s": t}
-    names = ("dilation_cm", "effacement_cm", "dilation_rate_cm_per_h", "desired_rate_cm_per_h",
-             "k1_Nm_per_rad", "k2_N_per_m")
-    for i, name in enumerate(names, start=1):
-        columns[name] = np.interp(t, log[:, 0], log[:, i])
-    columns["dilation_rate_cm_per_h"] *= 2.0
-    columns["desired_rate_cm_per_h"] *= 2.0
-    columns["traction_N"] = control.arm_traction_N(p, t)
+        (t0, s0), (t1, s1) = log[-2, [0, 2]], log[-1, [0, 2]]
+        end_s = float(t0 + (stop_m - s0) / (s1 - s0) * (t1 - t0))
+    columns = quarter_columns(p, sim.g1, sim.g2, log, sample_times(end_s, p.sample_interval_s))
     summary = summarize(columns, model=model, scenario=scenario, params=p, end_time_s=end_s,
-                        end_reason=end_reason, max_k1=log[:, 5].max(), max_k2=log[:, 6].max(),
-                        wall_time_s=wall, solver="mujoco")
+                        end_reason=end_reason, max_k1=sim.g1 * log[:, 7].max(),
+                        max_k2=sim.g2 * log[:, 7].max(), wall_time_s=wall, solver="mujoco")
+    summary["max_closure_error_cm"] = float(columns["closure_error_cm"].max())
     summary["controller_probes_per_step"] = law.probes / max(n, 1)
     return Trajectory(columns, summary)
+
+
+def quarter_columns(p: Params, g1: float, g2: float, log: np.ndarray,
+                    t: np.ndarray) -> dict[str, np.ndarray]:
+    """Output columns on the grid ``t`` from the per-step log of one arm."""
+    def at(i: int) -> np.ndarray:
+        return np.interp(t, log[:, 0], log[:, i])
+
+    theta, p1, p2, theta2 = at(1), at(2), at(3), at(4)
+    e = at(7)
+    residual = kinematics.eq4_residual(theta, theta2, p.initial_opening_m + p1, p2,
+                                       p.wall_thickness_m, p.initial_opening_m)
+    return {
+        "time_s": t,
+        "dilation_cm": 200.0 * (p.initial_opening_m + p1),
+        "effacement_cm": 100.0 * p2,
+        "dilation_rate_cm_per_h": 2.0 * at(5),
+        "desired_rate_cm_per_h": 2.0 * at(6),
+        "k1_Nm_per_rad": g1 * e,
+        "k2_N_per_m": g2 * e,
+        "traction_N": control.arm_traction_N(p, t),
+        "theta_R1_rad": theta,
+        # Eq. 4 rows 1-2 (lengths): how far the loop is from closed.
+        "closure_error_cm": 100.0 * np.hypot(residual[0], residual[1]),
+    }

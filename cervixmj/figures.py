@@ -1,0 +1,61 @@
+"""Figures in the layout of the paper's Figs. 4-6, drawn with matplotlib (no display needed).
+
+Each figure shows one scenario: dilation and effacement, measured vs desired dilation rate,
+and the controlled spring constants, with the reference ODE dashed on top of the MuJoCo run
+so that any disagreement is visible at a glance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+PAPER_FIGURE = {"pin": 4, "slide": 5, "both": 6}
+TITLES = {"pin": "pin-joint spring only", "slide": "sliding-joint spring only",
+          "both": "pin-joint and sliding-joint springs"}
+
+
+def scenario_figure(scenario: str, engine: Mapping[str, np.ndarray],
+                    reference: Mapping[str, np.ndarray] | None, path: str | Path) -> Path:
+    """Save a three-panel PNG for one scenario; ``engine``/``reference`` are CSV columns."""
+    springs = [("k1_Nm_per_rad", "K1 [N m/rad]")] if scenario != "slide" else []
+    if scenario != "pin":
+        springs.append(("k2_N_per_m", "K2 [N/m]"))
+    fig, axes = plt.subplots(1, 2 + len(springs), figsize=(4.2 * (2 + len(springs)), 3.6),
+                             constrained_layout=True)
+    th = engine["time_s"] / 3600.0
+    ax = axes[0]
+    ax.plot(th, engine["dilation_cm"], color="C3", label="dilation (diameter)")
+    ax.plot(th, engine["effacement_cm"], color="C0", label="effacement")
+    ax.set(xlabel="time [h]", ylabel="[cm]", title="dilation and effacement")
+    ax = axes[1]
+    ax.plot(th, engine["dilation_rate_cm_per_h"], color="C3", label="measured")
+    ax.plot(th, engine["desired_rate_cm_per_h"], color="k", lw=0.8, label="desired")
+    ax.set(xlabel="time [h]", ylabel="dilation rate [cm/h]", title="diameter rate",
+           ylim=(0.0, 1.5 * max(engine["desired_rate_cm_per_h"].max(), 1e-9)))
+    for ax, (col, label) in zip(axes[2:], springs):
+        ax.plot(th, engine[col], color="C2", label="MuJoCo")
+        ax.set(xlabel="time [h]", ylabel=label, title=label.split()[0] + " (controlled)")
+    if reference is not None:
+        tr = reference["time_s"] / 3600.0
+        kw = dict(color="k", ls="--", lw=1.0, alpha=0.7)
+        axes[0].plot(tr, reference["dilation_cm"], label="reference ODE", **kw)
+        axes[0].plot(tr, reference["effacement_cm"], **kw)
+        axes[1].plot(tr, reference["dilation_rate_cm_per_h"], label="reference ODE", **kw)
+        for ax, (col, _) in zip(axes[2:], springs):
+            ax.plot(tr, reference[col], label="reference ODE", **kw)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"Quarter model, {TITLES[scenario]} (cf. Smith 2013 Fig. {PAPER_FIGURE[scenario]})")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

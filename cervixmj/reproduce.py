@@ -1,0 +1,56 @@
+"""The paper's three scenarios on the quarter model, side by side with what the paper reports.
+
+For each scenario the MuJoCo run and the reference ODE are written to their own folders,
+a long-form comparison table (CSV and Markdown) lists paper / MuJoCo / reference values,
+and one PNG per scenario redraws the paper's Figs. 4-6.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from cervixmj import figures, reference, smith2013
+from cervixmj.control import SCENARIOS
+from cervixmj.outputs import write_run, write_table
+from cervixmj.params import Params
+from cervixmj.simulation import simulate
+
+QUANTITIES = ("final_dilation_cm", "final_effacement_cm", "end_time_h", "plateau_rate_cm_per_h",
+              "max_k1_Nm_per_rad", "max_k2_N_per_m")
+
+
+def comparison_rows(runs: dict[str, tuple[Any, Any]]) -> list[dict[str, Any]]:
+    rows = []
+    for scenario, (engine, ref) in runs.items():
+        for q in QUANTITIES:
+            e, r = engine.summary[q], ref.summary[q]
+            rows.append({
+                "scenario": scenario,
+                "quantity": q,
+                "paper": smith2013.REPORTED[scenario][q],
+                "mujoco": e,
+                "reference_ode": r,
+                "mujoco_minus_reference": e - r,
+            })
+    return rows
+
+
+def reproduce(p: Params, out_dir: str | Path,
+              progress: Callable[[str], None] | None = None) -> tuple[str, dict[str, Any]]:
+    """Run all three scenarios; returns the Markdown table and the runs by scenario."""
+    out = Path(out_dir)
+    runs = {}
+    for scenario in SCENARIOS:
+        if progress:
+            progress(scenario)
+        engine = simulate(p, scenario)
+        ref = reference.solve(p, scenario)
+        write_run(engine, out / scenario)
+        write_run(ref, out / f"{scenario}_reference")
+        figures.scenario_figure(scenario, engine.columns, ref.columns,
+                                out / f"figure{figures.PAPER_FIGURE[scenario]}_{scenario}.png")
+        runs[scenario] = (engine, ref)
+    md = write_table(comparison_rows(runs), out / "comparison.csv", out / "comparison.md")
+    return md, runs
