@@ -47,7 +47,7 @@ def csv_text(columns: dict[str, np.ndarray]) -> str:
     names = list(columns)
     rows = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
     lines = [",".join(names)]
-    lines += [",".join(f"{v:.10g}" for v in row) for row in rows]
+    lines += [",".join(repr(v) for v in row.tolist()) for row in rows]  # exact round trip
     return "\n".join(lines) + "\n"
 
 

@@ -98,10 +98,6 @@ class Params:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             _check(f, getattr(self, f.name))
-        if self.rate_ramp_s > self.max_time_h * 3600 or self.traction_ramp_s > self.max_time_h * 3600:
-            raise ParameterError(
-                f"ramps ({self.traction_ramp_s:g} s, {self.rate_ramp_s:g} s) must end before "
-                f"max_time_h = {self.max_time_h:g} h")
 
     # Derived quantities in SI, for the model and the controller.
     @property

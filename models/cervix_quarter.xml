@@ -13,10 +13,11 @@
 
   <!--
     discrete: joint stiffness (the controlled K1, K2), damping and the loop-closing
-    equality rows are all implicit, so hour-long inductions run at a 2 s step.
+    equality rows are all implicit, so hour-long inductions run at a 10 s step
+    (accuracy against the reference ODE: docs/numerics.md).
     Table 1: gravity -9.81 m/s^2, pointing down, along the traction.
   -->
-  <option timestep="2" integrator="discrete" gravity="0 0 -9.81" solver="Newton"
+  <option timestep="10" integrator="discrete" gravity="0 0 -9.81" solver="Newton"
           iterations="50" tolerance="1e-12"/>
 
   <visual>
@@ -25,13 +26,19 @@
 
   <default>
     <!--
-      Inertia regularisation (PHYSICS-NOTES §5): the sliders and R2 carry no mass in the
-      paper, and the arm's real inertia (1e-6 kg m^2) against 10 N m s/rad of damping is a
-      1e-7 s time constant. Armature (reflected inertia, no weight) makes each joint's
-      time constant armature/damping ~ 0.01 s; at hour time scales the inertial forces
-      this adds are ~1e-8 of the loads. Its error is measured against the reference ODE.
+      Inertia regularisation (PHYSICS-NOTES §5, models/README.md): the sliders and R2 carry
+      no mass in the paper, and the arm's real inertia (1.1e-6 kg m^2) against B1 = 10 N m s/rad
+      is a 1e-7 s time constant that no hour-scale step resolves. Armature (reflected inertia,
+      no weight) gives each joint the time constant tau = 0.05 s against the arm's damping:
+      tau B1 = 0.5 kg m^2 on the hinges, tau B1 / l^2 = 987.6543 kg on the sliders (the arm's
+      damping seen at its tip). The sliders' armature also sets how stiffly MuJoCo's soft
+      loop closure holds (violation ~ 1e-4 F h^2 / armature). Error vs the reference ODE:
+      tests/test_reference_agreement.py.
     -->
-    <joint armature="0.1"/>
+    <joint armature="0.5"/>
+    <default class="slider">
+      <joint type="slide" armature="987.6543"/>
+    </default>
     <!-- Loop closure: nearly hard (solimp 0.9999) with a short time constant. -->
     <equality solref="0.02 1" solimp="0.9999 0.9999 0.001"/>
     <default class="visual">
@@ -62,7 +69,7 @@
         PHYSICS-NOTES §2), at the link's centre; J_zz = m l^2 / 12 = 2.85e-7 kg m^2 (Eq. 5,
         Table 1's 2.9e-7).
       -->
-      <inertial pos="-0.01125 0 0" mass="0.00675" diaginertia="1e-9 2.84766e-7 2.84766e-7"/>
+      <inertial pos="-0.01125 0 0" mass="0.00675" diaginertia="2.84766e-10 2.84766e-7 2.84766e-7"/>
       <geom name="wall" class="visual" type="capsule" fromto="0 0 0 -0.0225 0 0" size="0.003"
             material="tissue"/>
       <site name="arm_tip" pos="-0.0225 0 0" size="0.001"/>
@@ -76,11 +83,11 @@
     <body name="lateral" pos="0 0 0" gravcomp="1">
       <!-- Table 1: sliding joint damping B2 = 10 N s/m; K2 is set by the controller,
            springref 0 = s_init (Eq. 6, first row: K2 s_init - K2 s_P1). -->
-      <joint name="P1" type="slide" axis="1 0 0" damping="10" stiffness="0" springref="0"/>
+      <joint name="P1" class="slider" axis="1 0 0" damping="10" stiffness="0" springref="0"/>
       <inertial pos="0 0 0" mass="1e-6" diaginertia="1e-12 1e-12 1e-12"/>
       <!-- P2: axial slide along gravity; its position is the effacement s_P2. -->
       <body name="axial" gravcomp="1">
-        <joint name="P2" type="slide" axis="0 0 -1"/>
+        <joint name="P2" class="slider" axis="0 0 -1"/>
         <inertial pos="0 0 0" mass="1e-6" diaginertia="1e-12 1e-12 1e-12"/>
         <!-- R2: the inner os, where the balloon's traction acts. -->
         <body name="os" gravcomp="1">

@@ -1,0 +1,16 @@
+"""Shared fixtures: runs that several tests read are computed once per session."""
+
+from __future__ import annotations
+
+import pytest
+
+from cervixmj import reference, simulate
+from cervixmj.control import SCENARIOS
+from cervixmj.params import Params
+
+
+@pytest.fixture(scope="session")
+def default_runs():
+    """{scenario: (mujoco Trajectory, reference Trajectory)} on the paper's defaults."""
+    p = Params()
+    return {s: (simulate(p, s), reference.solve(p, s)) for s in SCENARIOS}

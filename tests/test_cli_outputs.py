@@ -1,0 +1,58 @@
+"""What `cervixmj simulate` and `cervixmj reproduce` leave on disk, and determinism."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from cervixmj.cli import main
+from cervixmj.outputs import read_csv
+
+REQUIRED_COLUMNS = ["time_s", "dilation_cm", "effacement_cm", "dilation_rate_cm_per_h",
+                    "desired_rate_cm_per_h", "k1_Nm_per_rad", "k2_N_per_m", "traction_N"]
+REQUIRED_SUMMARY = ["model", "scenario", "end_time_h", "end_reason", "final_dilation_cm",
+                    "final_effacement_cm", "max_k1_Nm_per_rad", "max_k2_N_per_m", "wall_time_s",
+                    "params"]
+
+
+def test_simulate_writes_trajectory_and_summary(tmp_path):
+    out = tmp_path / "run"
+    assert main(["simulate", "--model", "quarter", "--scenario", "both", "--out", str(out),
+                 "--set", "max_time_h=3"]) == 0
+    cols = read_csv(out / "trajectory.csv")
+    assert list(cols)[: len(REQUIRED_COLUMNS)] == REQUIRED_COLUMNS
+    assert np.diff(cols["time_s"]).max() <= 60.0
+    summary = json.loads((out / "summary.json").read_text())
+    for key in REQUIRED_SUMMARY:
+        assert key in summary, key
+    assert summary["end_reason"] == "max_time" and summary["end_time_h"] == 3.0
+    assert summary["params"]["max_time_h"] == 3.0
+    assert cols["dilation_cm"][-1] == summary["final_dilation_cm"]
+
+
+def test_same_input_gives_identical_output(tmp_path):
+    for name in ("a", "b"):
+        assert main(["simulate", "--scenario", "slide", "--out", str(tmp_path / name)]) == 0
+    a = (tmp_path / "a" / "trajectory.csv").read_bytes()
+    assert a == (tmp_path / "b" / "trajectory.csv").read_bytes()
+    sa, sb = (json.loads((tmp_path / n / "summary.json").read_text()) for n in "ab")
+    sa.pop("wall_time_s"), sb.pop("wall_time_s")
+    assert sa == sb
+
+
+def test_reproduce_writes_table_figures_and_runs(tmp_path):
+    out = tmp_path / "rep"
+    proc = subprocess.run([sys.executable, "-m", "cervixmj.cli", "reproduce", "--out", str(out)],
+                          capture_output=True, text=True, check=True)
+    assert "| pin | max_k1_Nm_per_rad | 0.41 |" in proc.stdout
+    for name in ("comparison.csv", "comparison.md", "figure4_pin.png", "figure5_slide.png",
+                 "figure6_both.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "figure4_pin.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for scenario in ("pin", "slide", "both"):
+        assert (out / scenario / "trajectory.csv").exists()
+        assert (out / f"{scenario}_reference" / "summary.json").exists()
+    rows = (out / "comparison.csv").read_text().splitlines()
+    assert rows[0] == "scenario,quantity,paper,mujoco,reference_ode,mujoco_minus_reference"
+    assert len(rows) == 1 + 3 * 6

@@ -1,0 +1,80 @@
+"""The feedback loop: the paper's law evaluated naively diverges (PHYSICS-NOTES §4); the
+implicit evaluation used by cervixmj is stable at every timestep we ship or test."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from cervixmj import control, simulate
+from cervixmj.params import Params
+from cervixmj.simulation import QuarterInduction
+
+
+def run_naive(p: Params, hours: float) -> np.ndarray:
+    """K = G e with e measured at the start of each step: the explicit loop."""
+    sim = QuarterInduction(p, "pin")
+    errors = []
+    for n in range(1, int(hours * 3600 / p.timestep_s) + 1):
+        t = n * p.timestep_s
+        sim.set_inputs(t)
+        desired = control.desired_radius_rate_cm_per_h(p, t)
+        e = sim.radius_rates_cm_per_h() - control.desired_radius_rate_cm_per_h(p, t - p.timestep_s)
+        sim.set_springs(np.maximum(e, 0.0))
+        mujoco.mj_step(sim.model, sim.data)
+        errors.append(sim.radius_rates_cm_per_h()[0] - desired)
+    return np.array(errors)
+
+
+@pytest.mark.parametrize("dt", [1.0, 10.0])
+def test_naive_explicit_law_fails_to_track(dt):
+    errors = run_naive(Params(timestep_s=dt), hours=1.5)
+    late = errors[int(len(errors) * 2 / 3):]
+    # It never settles: a limit cycle between stalled and free opening, the error swinging
+    # by more than the 0.346 cm/h set point itself and changing sign step after step.
+    # (The clamp K >= 0 bounds it: the free opening is the worst case.)
+    assert np.abs(late).max() > 0.346
+    assert np.count_nonzero(np.diff(np.sign(late))) > len(late) / 2
+
+
+@pytest.mark.parametrize("dt", [2.0, 10.0, 30.0])
+def test_implicit_law_tracks_at_every_timestep(dt):
+    engine = simulate(Params(timestep_s=dt), "pin")
+    t = engine["time_s"]
+    mid = (t > 3600) & (t < engine.summary["end_time_h"] * 3600 - 3600)
+    err = engine["dilation_rate_cm_per_h"][mid] - engine["desired_rate_cm_per_h"][mid]
+    assert np.abs(err).max() < 0.01
+    k = engine["k1_Nm_per_rad"][mid]
+    # No step-to-step oscillation in the spring constant.
+    assert np.abs(np.diff(k, 2)).max() < 1e-3 * k.max()
+
+
+def test_loop_gain_matches_physics_notes():
+    """§4: the per-step loop gain is about G1 * 3.6e5 * l * theta * sin(theta) / B1."""
+    p = Params()
+    sim = QuarterInduction(p, "pin")
+    law = control.ImplicitLaw(1)
+    for n in range(1, 1441):  # 4 h at 10 s
+        t = n * p.timestep_s
+        sim.set_inputs(t)
+        sim.save()
+        law.solve(sim.probe, control.desired_radius_rate_cm_per_h(p, t))
+    theta = sim.data.qpos[sim.arms[0].r1]
+    predicted = p.pin_gain * 3.6e5 * p.wall_thickness_m * theta * np.sin(theta) / p.pin_damping
+    measured = -(law.slope[0] + 1.0)  # slope of g(e) = r(e) - r_d - e
+    assert measured == pytest.approx(predicted, rel=0.05)
+    assert measured > 1000  # why the explicit loop cannot work
+
+
+def test_residual_within_tolerance():
+    """Every accepted step obeys the law to the stated tolerance."""
+    p = Params()
+    sim = QuarterInduction(p, "both")
+    law = control.ImplicitLaw(1)
+    for n in range(1, 721):
+        t = n * p.timestep_s
+        sim.set_inputs(t)
+        sim.save()
+        desired = control.desired_radius_rate_cm_per_h(p, t)
+        e = law.solve(sim.probe, desired)
+        g = sim.radius_rates_cm_per_h()[0] - desired - e[0]
+        assert abs(g) <= law.tol or (e[0] == 0.0 and g < 0.0)
