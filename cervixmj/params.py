@@ -90,8 +90,8 @@ class Params:
     timestep_s: float = _field(
         10.0, "MuJoCo timestep; accuracy vs the reference in docs/numerics.md", Bounds(0.0, 60.0, True))
     armature_time_s: float = _field(
-        0.05, "inertia regularisation: joint armature = this x damping (0 = true inertia, "
-        "needs a small timestep; models/README.md)", Bounds(0.0, 10.0))
+        0.05, "inertia regularisation: joint armature = this x damping; smaller needs a "
+        "smaller timestep (models/README.md)", Bounds(0.0, 10.0, True))
     sample_interval_s: float = _field(
         60.0, "spacing of trajectory.csv rows in simulated time", Bounds(0.0, 3600.0, True))
 
