@@ -12,6 +12,7 @@ import dataclasses
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from cervixmj.params import Params
 
@@ -19,6 +20,12 @@ _PACKAGE_MODELS = Path(__file__).resolve().parent / "models"  # wheel installs
 _REPO_MODELS = Path(__file__).resolve().parent.parent / "models"  # source checkouts
 MODELS_DIR = _PACKAGE_MODELS if _PACKAGE_MODELS.is_dir() else _REPO_MODELS
 QUARTER_XML = MODELS_DIR / "cervix_quarter.xml"
+FULL_XML = MODELS_DIR / "cervix_full.xml"
+N_ARMS = 4
+WALL_HALF_WIDTH = 1.1  # x l: each arm's contact plate reaches past its neighbours' edges
+# The balloon starts resting on the closed inner os, 10 um into it, so that its contacts
+# exist from the first step (a 10 s step from rest would otherwise carry it through).
+BALLOON_GAP_M = -1e-5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,7 +63,7 @@ def apply_arm(spec: mujoco.MjSpec, p: Params, suffix: str = "") -> None:
     arm.mass = m
     j_zz = m * l**2 / 12.0  # Eq. 5: thin rod about its centre
     arm.inertia = [1e-3 * j_zz, j_zz, j_zz]
-    spec.geom("wall" + suffix).fromto = [0.0, 0.0, 0.0, -l, 0.0, 0.0]
+    spec.geom("link" + suffix).fromto = [0.0, 0.0, 0.0, -l, 0.0, 0.0]
     spec.site("arm_tip" + suffix).pos = [-l, 0.0, 0.0]
     spec.body("lateral" + suffix).pos[0] = s0
     spec.joint("R1" + suffix).damping[0] = p.pin_damping
@@ -68,13 +75,60 @@ def apply_arm(spec: mujoco.MjSpec, p: Params, suffix: str = "") -> None:
         spec.joint(name + suffix).armature = armature
 
 
+def _apply_options(spec: mujoco.MjSpec, p: Params) -> None:
+    spec.option.timestep = p.timestep_s
+    spec.option.gravity = [0.0, 0.0, -p.gravity_m_per_s2]
+
+
 def quarter_spec(p: Params) -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_file(str(QUARTER_XML))
     apply_arm(spec, p)
-    spec.option.timestep = p.timestep_s
-    spec.option.gravity = [0.0, 0.0, -p.gravity_m_per_s2]
+    _apply_options(spec, p)
     return spec
 
 
-def build_quarter(p: Params) -> mujoco.MjModel:
-    return quarter_spec(p).compile()
+def arm_suffixes() -> list[str]:
+    return [f"_{k}" for k in range(N_ARMS)]
+
+
+def full_spec(p: Params) -> mujoco.MjSpec:
+    """The four-arm cervix with its balloon (or, in tip mode, without one)."""
+    spec = mujoco.MjSpec.from_file(str(FULL_XML))
+    l = p.wall_thickness_m
+    for suffix in arm_suffixes():
+        apply_arm(spec, p, suffix)
+        wall = spec.geom("wall" + suffix)
+        wall.pos = [-l / 2.0, 0.0, 0.0]
+        wall.size = [l / 2.0, WALL_HALF_WIDTH * l, p.arm_radius_cm / 100.0]
+    _apply_options(spec, p)
+    spec.geom("canal_axis").fromto[5] = -p.cervix_length_cm / 100.0
+    for name in ("external_os", "catheter"):
+        spec.site(name).pos[2] = -p.cervix_length_cm / 100.0
+    if p.traction_mode == "tip":
+        spec.delete(spec.actuator("traction"))
+        spec.delete(spec.body("balloon"))
+        return spec
+    radial, axial = p.balloon_semi_axes_m
+    geom = spec.geom("balloon")
+    if p.balloon_shape == "sphere":
+        geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
+        geom.size = [radial, 0.0, 0.0]
+    else:
+        geom.type = mujoco.mjtGeom.mjGEOM_ELLIPSOID
+        geom.size = [radial, radial, axial]
+    geom.mass = p.balloon_mass_kg
+    if p.balloon_friction > 0.0:
+        geom.condim = 3
+        geom.friction = [p.balloon_friction, 0.0, 0.0]
+    spec.body("balloon").pos = [0.0, 0.0, axial + p.arm_radius_cm / 100.0 + BALLOON_GAP_M]
+    angle = np.radians(p.traction_angle_deg)
+    spec.actuator("traction").gear = [np.sin(angle), 0.0, -np.cos(angle), 0.0, 0.0, 0.0]
+    return spec
+
+
+def build(p: Params, model: str) -> mujoco.MjModel:
+    if model == "quarter":
+        return quarter_spec(p).compile()
+    if model == "full":
+        return full_spec(p).compile()
+    raise ValueError(f"model {model!r}: must be quarter or full")

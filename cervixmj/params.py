@@ -94,6 +94,29 @@ class Params:
         "smaller timestep (models/README.md)", Bounds(0.0, 10.0, True))
     sample_interval_s: float = _field(
         60.0, "spacing of trajectory.csv rows in simulated time", Bounds(0.0, 3600.0, True))
+    # The full model (models/cervix_full.xml); the quarter model ignores these.
+    balloon_shape: str = _field(
+        "sphere", "balloon geometry", Bounds(choices=("sphere", "ellipsoid")))
+    balloon_fill_ml: float = _field(
+        30.0, "water in the balloon: sets size and mass (30 mL -> 3.86 cm sphere)",
+        Bounds(1.0, 200.0))
+    balloon_aspect: float = _field(
+        1.0, "ellipsoid axial/radial semi-axis ratio (1 = sphere)", Bounds(0.0, 10.0, True))
+    balloon_friction: float = _field(
+        0.0, "Coulomb friction between balloon and tissue (0 = frictionless)", Bounds(0.0, 2.0))
+    traction_angle_deg: float = _field(
+        0.0, "tilt of the catheter's pull off the canal axis, towards arm 0", Bounds(-45.0, 45.0))
+    cervix_length_cm: float = _field(
+        2.25, "canal length: the balloon is expelled once its centre passes this depth",
+        Bounds(0.0, 10.0, True))
+    arm_radius_cm: float = _field(
+        0.1, "radius of each arm's contact surface (the canal wall)", Bounds(0.0, 1.0, True))
+    traction_mode: str = _field(
+        "balloon", "balloon: catheter pulls the balloon; tip: a quarter of the traction on "
+        "each arm's P2 (the quarter model's load, for checking)", Bounds(choices=("balloon", "tip")))
+    controller: str = _field(
+        "per_arm", "per_arm: each arm holds its own radius rate; shared: one law on the mean",
+        Bounds(choices=("per_arm", "shared")))
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -120,6 +143,17 @@ class Params:
     def full_dilation_cm(self) -> float:
         """Stop criterion: the opening diameter reaches the cervix width, less 0.01 cm."""
         return 2.0 * (self.wall_thickness_cm + self.initial_opening_cm) - 0.01
+
+    @property
+    def balloon_semi_axes_m(self) -> tuple[float, float]:
+        """(radial, axial) semi-axes of a balloon holding ``balloon_fill_ml`` of water."""
+        aspect = 1.0 if self.balloon_shape == "sphere" else self.balloon_aspect
+        radial_cm = (3.0 * self.balloon_fill_ml / (4.0 * math.pi * aspect)) ** (1.0 / 3.0)
+        return radial_cm / 100.0, aspect * radial_cm / 100.0
+
+    @property
+    def balloon_mass_kg(self) -> float:
+        return self.balloon_fill_ml * 1e-3  # water, 1 g/mL
 
     def replace(self, **changes: Any) -> Params:
         return load(overrides=changes, base=self)
@@ -182,6 +216,17 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ParameterError(f"config file {str(path)!r} not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
+
+
+#: Defaults that differ by model: the full model runs until expulsion, up to 10 h.
+MODEL_DEFAULTS: dict[str, dict[str, Any]] = {"quarter": {}, "full": {"max_time_h": 10.0}}
+
+
+def defaults(model: str = "quarter") -> Params:
+    """The default parameter set of a model (``quarter`` or ``full``)."""
+    if model not in MODEL_DEFAULTS:
+        raise ParameterError(f"model {model!r}: must be one of {', '.join(MODEL_DEFAULTS)}")
+    return Params(**MODEL_DEFAULTS[model])
 
 
 def load(

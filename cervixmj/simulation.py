@@ -2,9 +2,9 @@
 
 Each step: set the ramped traction, then let :class:`cervixmj.control.ImplicitLaw` choose
 the spring constants consistent with the rate at the end of the step, re-stepping from the
-saved integration state. Every step is recorded (peaks of K happen in the first minutes);
-the trajectory is then sampled on the output grid. The run stops at full dilation or at
-``max_time_h``.
+saved integration state. Every step is logged (the peaks of K come in the first minutes);
+the trajectory is then sampled on the output grid. A run stops at full dilation, when the
+balloon is expelled (full model), or at ``max_time_h``.
 """
 
 from __future__ import annotations
@@ -16,39 +16,61 @@ import mujoco
 import numpy as np
 
 from cervixmj import control, kinematics
-from cervixmj.model import Arm, build_quarter
+from cervixmj.model import Arm, arm_suffixes, build
 from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory, sample_times, summarize
 
-MODELS = ("quarter",)
+MODELS = ("quarter", "full")
 
 
-class QuarterInduction:
-    """The quarter model's state and its controlled joints."""
+class Induction:
+    """A compiled model, its controlled joints, and the inputs the controller drives."""
 
-    def __init__(self, p: Params, scenario: str):
-        self.p = p
+    def __init__(self, p: Params, scenario: str, model: str = "quarter"):
+        if model not in MODELS:
+            raise ValueError(f"model {model!r}: must be one of {', '.join(MODELS)}")
+        self.p, self.model_name = p, model
         self.g1, self.g2 = control.gains(p, scenario)
-        self.model = build_quarter(p)
+        self.model = build(p, model)
         self.data = mujoco.MjData(self.model)
-        self.arms = [Arm.find(self.model)]
+        m = self.model
+        self.arms = [Arm.find(m, s) for s in ([""] if model == "quarter" else arm_suffixes())]
+        self.n_arms = len(self.arms)
         self.jnt_r1 = np.array([a.jnt_r1 for a in self.arms])
         self.jnt_p1 = np.array([a.jnt_p1 for a in self.arms])
         self.dof_p1 = np.array([a.p1 for a in self.arms])
-        self.dof_p2 = np.array([a.p2 for a in self.arms])
-        self.traction = self.model.actuator("traction").id
+        # qpos addresses per arm: R1, P1, P2, R2 (all hinge/slide: qpos = dof address)
+        self.qadr = np.array([[a.r1, a.p1, a.p2, a.r2] for a in self.arms])
+        self.balloon = m.body("balloon").id if model == "full" and p.traction_mode == "balloon" else -1
+        if self.balloon >= 0:
+            self.balloon_qpos = int(m.jnt_qposadr[m.joint("balloon").id])
+            self.traction_ids = np.array([m.actuator("traction").id])
+            self.traction_share = 1.0  # the catheter pulls the whole balloon
+        else:
+            names = ["traction"] if model == "quarter" else [f"tip_traction{s}" for s in arm_suffixes()]
+            self.traction_ids = np.array([m.actuator(n).id for n in names])
+            self.traction_share = 0.25  # each arm carries a quarter
+        self.shared = model == "full" and p.controller == "shared"
+        self.n_law = 1 if self.shared or self.n_arms == 1 else self.n_arms
         self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        self._saved = np.empty(mujoco.mj_stateSize(self.model, self._spec))
+        self._saved = np.empty(mujoco.mj_stateSize(m, self._spec))
+        self._force = np.zeros(6)
 
     def set_inputs(self, t_s: float) -> None:
-        self.data.ctrl[self.traction] = control.arm_traction_N(self.p, t_s)
+        total = self.p.traction_total_N * control.ramp(t_s, self.p.traction_ramp_s)
+        self.data.ctrl[self.traction_ids] = self.traction_share * total
 
     def set_springs(self, e: np.ndarray) -> None:
         self.model.jnt_stiffness[self.jnt_r1] = self.g1 * e
         self.model.jnt_stiffness[self.jnt_p1] = self.g2 * e
 
-    def radius_rates_cm_per_h(self) -> np.ndarray:
+    def arm_rates_cm_per_h(self) -> np.ndarray:
         return self.data.qvel[self.dof_p1] * control.M_PER_S_TO_CM_PER_H
+
+    def radius_rates_cm_per_h(self) -> np.ndarray:
+        """The rates the law acts on: per arm, or their mean for a shared controller."""
+        rates = self.arm_rates_cm_per_h()
+        return rates.mean(keepdims=True) if self.shared else rates
 
     def save(self) -> None:
         mujoco.mj_getState(self.model, self.data, self._saved, self._spec)
@@ -60,11 +82,41 @@ class QuarterInduction:
         mujoco.mj_step(self.model, self.data)
         return self.radius_rates_cm_per_h()
 
-    def dilation_cm(self) -> np.ndarray:
-        return 200.0 * (self.p.initial_opening_m + self.data.qpos[self.dof_p1])
+    def balloon_z_m(self) -> float:
+        return self.data.qpos[self.balloon_qpos + 2]
 
-    def effacement_cm(self) -> np.ndarray:
-        return 100.0 * self.data.qpos[self.dof_p2]
+    def balloon_state(self) -> tuple[float, float, float, float, float]:
+        """Balloon centre (x, y, z in m) after the step; total contact force (N) and deepest
+        penetration (m) of the contacts the step was solved with."""
+        d = self.data
+        x, y, z = d.qpos[self.balloon_qpos: self.balloon_qpos + 3]
+        total, depth = 0.0, 0.0
+        for i in range(d.ncon):
+            mujoco.mj_contactForce(self.model, d, i, self._force)
+            total += self._force[0]
+            depth = max(depth, -d.contact.dist[i])
+        return x, y, z, total, depth
+
+
+class _Log:
+    """Preallocated per-step record with named column blocks."""
+
+    def __init__(self, n_rows: int, widths: dict[str, int]):
+        self.slices, start = {}, 0
+        for name, width in widths.items():
+            self.slices[name] = slice(start, start + width)
+            start += width
+        self.rows = np.zeros((n_rows, start))
+        self.n = 0
+
+    def add(self, **values) -> None:
+        row = self.rows[self.n]
+        for name, value in values.items():
+            row[self.slices[name]] = value  # a shared law's single e fills every arm
+        self.n += 1
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.rows[: self.n, self.slices[name]]
 
 
 def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
@@ -73,71 +125,130 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
 
     ``progress``, if given, is called with the simulated time in seconds now and then.
     """
-    if model not in MODELS:
-        raise ValueError(f"model {model!r}: must be one of {', '.join(MODELS)}")
-    sim = QuarterInduction(p, scenario)
-    arm = sim.arms[0]
-    qadr = [arm.r1, arm.p1, arm.p2, arm.r2]
-    law = control.ImplicitLaw(len(sim.arms))
+    sim = Induction(p, scenario, model)
+    d, n_arms = sim.data, sim.n_arms
+    law = control.ImplicitLaw(sim.n_law)
     h = p.timestep_s
     n_max = int(np.ceil(p.max_time_h * 3600.0 / h - 1e-9))
-    # Every step: t, the four joint positions, radius rate, desired radius rate, e.
-    log = np.zeros((n_max + 1, 8))
-    log[0, 1:5] = sim.data.qpos[qadr]
-    stop_m = p.full_dilation_cm / 200.0 - p.initial_opening_m  # on qpos[P1]
-    end_reason, n = "max_time", 0
+    widths = {"t": 1, "q": 4 * n_arms, "rate": n_arms, "desired": 1, "e": n_arms}
+    if sim.balloon >= 0:
+        widths["balloon"] = 5
+    log = _Log(n_max + 1, widths)
+    stop_p1 = p.full_dilation_cm / 200.0 - p.initial_opening_m  # on the mean qpos[P1]
+    expelled_z = -p.cervix_length_cm / 100.0
+
+    qadr = sim.qadr.ravel()
+
+    def record(t: float, desired: float, e: np.ndarray) -> None:
+        log.add(t=t, q=d.qpos[qadr], rate=sim.arm_rates_cm_per_h(), desired=desired, e=e)
+        if sim.balloon >= 0:
+            log.rows[log.n - 1, log.slices["balloon"]] = sim.balloon_state()
+
+    record(0.0, 0.0, np.zeros(sim.n_law))
+    end_reason = "max_time"
     tic = time.perf_counter()
     for n in range(1, n_max + 1):
         t_next = n * h
         sim.set_inputs(t_next)
-        desired = control.desired_radius_rate_cm_per_h(p, t_next)
         sim.save()
+        desired = control.desired_radius_rate_cm_per_h(p, t_next)
         e = law.solve(sim.probe, desired)
-        q = sim.data.qpos[qadr]
-        log[n] = (t_next, *q, sim.radius_rates_cm_per_h()[0], desired, e[0])
+        record(t_next, desired, e)
         if progress is not None and n % 500 == 0:
             progress(t_next)
-        if not np.isfinite(q).all():
+        opening = d.qpos[sim.dof_p1].sum() / n_arms
+        if not np.isfinite(opening):
             raise RuntimeError(f"simulation diverged at t = {t_next:.0f} s")
-        if q[1] >= stop_m:
+        if sim.balloon >= 0 and sim.balloon_z_m() < expelled_z:
+            end_reason = "expelled"
+            break
+        if opening >= stop_p1:
             end_reason = "full_dilation"
             break
     wall = time.perf_counter() - tic
-    log = log[: n + 1]
-    end_s = float(log[-1, 0])
+    t_log = log["t"][:, 0]
+    end_s = float(t_log[-1])
     if end_reason == "full_dilation":
-        # Stop exactly at the threshold, interpolating within the last step.
-        (t0, s0), (t1, s1) = log[-2, [0, 2]], log[-1, [0, 2]]
-        end_s = float(t0 + (stop_m - s0) / (s1 - s0) * (t1 - t0))
-    columns = quarter_columns(p, sim.g1, sim.g2, log, sample_times(end_s, p.sample_interval_s))
+        end_s = _crossing_time(t_log, log["q"][:, 1::4].mean(axis=1), stop_p1)
+    elif end_reason == "expelled":
+        end_s = _crossing_time(t_log, -log["balloon"][:, 2], -expelled_z)
+    t = sample_times(end_s, p.sample_interval_s)
+    columns = _columns(sim, log, t)
+    # Peaks while the balloon is held: the step in which it passes the os is an event
+    # shorter than a step, whose forces depend on the step size (docs/full-model.md).
+    held = slice(0, log.n - 1 if end_reason == "expelled" else log.n)
+    e_all = log["e"][held]
     summary = summarize(columns, model=model, scenario=scenario, params=p, end_time_s=end_s,
-                        end_reason=end_reason, max_k1=sim.g1 * log[:, 7].max(),
-                        max_k2=sim.g2 * log[:, 7].max(), wall_time_s=wall, solver="mujoco")
+                        end_reason=end_reason, max_k1=sim.g1 * e_all.max(),
+                        max_k2=sim.g2 * e_all.max(), wall_time_s=wall, solver="mujoco")
     summary["max_closure_error_cm"] = float(columns["closure_error_cm"].max())
-    summary["controller_probes_per_step"] = law.probes / max(n, 1)
+    summary["controller_probes_per_step"] = law.probes / max(log.n - 1, 1)
+    if model == "full":
+        summary.update(_full_summary(sim, log, held, columns, end_reason, end_s))
     return Trajectory(columns, summary)
 
 
-def quarter_columns(p: Params, g1: float, g2: float, log: np.ndarray,
-                    t: np.ndarray) -> dict[str, np.ndarray]:
-    """Output columns on the grid ``t`` from the per-step log of one arm."""
-    def at(i: int) -> np.ndarray:
-        return np.interp(t, log[:, 0], log[:, i])
+def _crossing_time(t: np.ndarray, x: np.ndarray, level: float) -> float:
+    """When ``x`` reached ``level`` within the last step (linear interpolation)."""
+    (t0, t1), (x0, x1) = t[-2:], x[-2:]
+    return float(t0 + (level - x0) / (x1 - x0) * (t1 - t0)) if x1 != x0 else float(t1)
 
-    theta, p1, p2, theta2 = at(1), at(2), at(3), at(4)
-    e = at(7)
+
+def _columns(sim: Induction, log: _Log, t: np.ndarray) -> dict[str, np.ndarray]:
+    """Output columns on the grid ``t``; per-arm columns for the full model."""
+    p, t_log = sim.p, log["t"][:, 0]
+
+    def at(block: str) -> np.ndarray:
+        values = log[block]
+        return np.stack([np.interp(t, t_log, values[:, j]) for j in range(values.shape[1])], axis=1)
+
+    q = at("q").reshape(len(t), sim.n_arms, 4)
+    theta, p1, p2, theta2 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    e, rate = at("e"), at("rate")
     residual = kinematics.eq4_residual(theta, theta2, p.initial_opening_m + p1, p2,
                                        p.wall_thickness_m, p.initial_opening_m)
-    return {
+    dilation = 200.0 * (p.initial_opening_m + p1)
+    traction = p.traction_total_N * control.ramp(t, p.traction_ramp_s)
+    columns = {
         "time_s": t,
-        "dilation_cm": 200.0 * (p.initial_opening_m + p1),
-        "effacement_cm": 100.0 * p2,
-        "dilation_rate_cm_per_h": 2.0 * at(5),
-        "desired_rate_cm_per_h": 2.0 * at(6),
-        "k1_Nm_per_rad": g1 * e,
-        "k2_N_per_m": g2 * e,
-        "traction_N": control.arm_traction_N(p, t),
-        "theta_R1_rad": theta,
-        # Eq. 4 rows 1-2 (lengths): how far the loop is from closed.
-        "closure_error_cm": 100.0 * np.hypot(residual[0], residual[1]),
+        "dilation_cm": dilation.mean(axis=1),
+        "effacement_cm": 100.0 * p2.mean(axis=1),
+        "dilation_rate_cm_per_h": 2.0 * rate.mean(axis=1),
+        "desired_rate_cm_per_h": 2.0 * at("desired")[:, 0],
+        "k1_Nm_per_rad": sim.g1 * e.mean(axis=1),
+        "k2_N_per_m": sim.g2 * e.mean(axis=1),
+        # Per quarter for the quarter model (as Table 1), in total for the full model.
+        "traction_N": traction / 4.0 if sim.model_name == "quarter" else traction,
+        "theta_R1_rad": theta.mean(axis=1),
+        # Eq. 4 rows 1-2 (lengths): how far the worst arm's loop is from closed.
+        "closure_error_cm": 100.0 * np.hypot(residual[0], residual[1]).max(axis=1),
     }
+    if sim.model_name == "full":
+        for k in range(sim.n_arms):
+            columns[f"dilation_cm_arm{k}"] = dilation[:, k]
+            columns[f"k1_Nm_per_rad_arm{k}"] = sim.g1 * e[:, k]
+            columns[f"k2_N_per_m_arm{k}"] = sim.g2 * e[:, k]
+        if sim.balloon >= 0:
+            b = at("balloon")
+            columns.update({"balloon_x_cm": 100 * b[:, 0], "balloon_y_cm": 100 * b[:, 1],
+                            "balloon_z_cm": 100 * b[:, 2], "contact_force_N": b[:, 3],
+                            "penetration_cm": 100 * b[:, 4]})
+    return columns
+
+
+def _full_summary(sim: Induction, log: _Log, held: slice, columns: dict[str, np.ndarray],
+                  end_reason: str, end_s: float) -> dict[str, float | None]:
+    e = log["e"][held]
+    out: dict[str, float | None] = {}
+    for k in range(sim.n_arms):
+        out[f"max_k1_Nm_per_rad_arm{k}"] = float(sim.g1 * e[:, k].max())
+        out[f"max_k2_N_per_m_arm{k}"] = float(sim.g2 * e[:, k].max())
+    expelled = end_reason == "expelled"
+    out["expulsion_time_h"] = end_s / 3600.0 if expelled else None
+    out["dilation_at_expulsion_cm"] = float(columns["dilation_cm"][-1]) if expelled else None
+    if sim.balloon >= 0:
+        b = log["balloon"]
+        out["peak_contact_force_N"] = float(b[held, 3].max())
+        out["max_penetration_cm"] = float(100 * b[held, 4].max())
+        out["final_balloon_z_cm"] = float(100 * b[-1, 2])
+    return out

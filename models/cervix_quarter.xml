@@ -70,7 +70,7 @@
         Table 1's 2.9e-7).
       -->
       <inertial pos="-0.01125 0 0" mass="0.00675" diaginertia="2.84766e-10 2.84766e-7 2.84766e-7"/>
-      <geom name="wall" class="visual" type="capsule" fromto="0 0 0 -0.0225 0 0" size="0.003"
+      <geom name="link" class="visual" type="capsule" fromto="0 0 0 -0.0225 0 0" size="0.003"
             material="tissue"/>
       <site name="arm_tip" pos="-0.0225 0 0" size="0.001"/>
     </body>

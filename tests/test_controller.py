@@ -7,12 +7,12 @@ import pytest
 
 from cervixmj import control, simulate
 from cervixmj.params import Params
-from cervixmj.simulation import QuarterInduction
+from cervixmj.simulation import Induction
 
 
 def run_naive(p: Params, hours: float) -> np.ndarray:
     """K = G e with e measured at the start of each step: the explicit loop."""
-    sim = QuarterInduction(p, "pin")
+    sim = Induction(p, "pin")
     errors = []
     for n in range(1, int(hours * 3600 / p.timestep_s) + 1):
         t = n * p.timestep_s
@@ -51,7 +51,7 @@ def test_implicit_law_tracks_at_every_timestep(dt):
 def test_loop_gain_matches_physics_notes():
     """§4: the per-step loop gain is about G1 * 3.6e5 * l * theta * sin(theta) / B1."""
     p = Params()
-    sim = QuarterInduction(p, "pin")
+    sim = Induction(p, "pin")
     law = control.ImplicitLaw(1)
     for n in range(1, 1441):  # 4 h at 10 s
         t = n * p.timestep_s
@@ -60,7 +60,7 @@ def test_loop_gain_matches_physics_notes():
         law.solve(sim.probe, control.desired_radius_rate_cm_per_h(p, t))
     theta = sim.data.qpos[sim.arms[0].r1]
     predicted = p.pin_gain * 3.6e5 * p.wall_thickness_m * theta * np.sin(theta) / p.pin_damping
-    measured = -(law.slope[0] + 1.0)  # slope of g(e) = r(e) - r_d - e
+    measured = -(law.jac[0, 0] + 1.0)  # secant slope of g(e) = r(e) - r_d - e
     assert measured == pytest.approx(predicted, rel=0.05)
     assert measured > 1000  # why the explicit loop cannot work
 
@@ -68,7 +68,7 @@ def test_loop_gain_matches_physics_notes():
 def test_residual_within_tolerance():
     """Every accepted step obeys the law to the stated tolerance."""
     p = Params()
-    sim = QuarterInduction(p, "both")
+    sim = Induction(p, "both")
     law = control.ImplicitLaw(1)
     for n in range(1, 721):
         t = n * p.timestep_s
