@@ -29,7 +29,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     sim = sub.add_parser("simulate", help="run one induction, write trajectory.csv + summary.json")
-    sim.add_argument("--model", choices=("quarter",), default="quarter")
+    sim.add_argument("--model", choices=("quarter", "full"), default="quarter",
+                     help="quarter: the paper's model; full: four arms and a balloon")
     sim.add_argument("--scenario", choices=SCENARIOS, default="pin",
                      help="which springs the controller softens (paper: pin, slide, both)")
     sim.add_argument("--out", required=True, metavar="DIR")
@@ -38,6 +39,11 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="the paper's three scenarios vs its reported values")
     rep.add_argument("--out", required=True, metavar="DIR")
     _add_param_args(rep)
+
+    bal = sub.add_parser("balloons", help="compare balloon geometries and tractions (full model)")
+    bal.add_argument("--out", required=True, metavar="DIR")
+    bal.add_argument("--scenario", choices=SCENARIOS, default="pin")
+    _add_param_args(bal)
 
     sub.add_parser("params", help="list every parameter, its default and allowed range")
     return ap
@@ -59,6 +65,9 @@ def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
         traj = simulate(p, args.scenario, args.model, progress=update)
     out = write_run(traj, args.out)
     s = traj.summary
+    if args.model == "full" and s["expulsion_time_h"] is not None:
+        print(f"balloon expelled at {s['expulsion_time_h']:.3f} h, "
+              f"dilation {s['dilation_at_expulsion_cm']:.3f} cm")
     print(f"{args.model}/{args.scenario}: ended at {s['end_time_h']:.3f} h ({s['end_reason']}), "
           f"dilation {s['final_dilation_cm']:.3f} cm, effacement {s['final_effacement_cm']:.3f} cm, "
           f"max K1 {s['max_k1_Nm_per_rad']:.4g} N m/rad, max K2 {s['max_k2_N_per_m']:.4g} N/m "
@@ -81,6 +90,26 @@ def _reproduce(args: argparse.Namespace, p: params_mod.Params) -> None:
     print(f"figures, tables and runs in {Path(args.out)}/")
 
 
+def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
+    from cervixmj import balloons
+
+    geometries, traction_kg = balloons.plan(raw_config)
+    raw_config = {k: v for k, v in raw_config.items() if k != "balloons"}
+    p = params_mod.load(raw_config, args.assign, base=params_mod.defaults("full"))
+    with tqdm(total=len(geometries) * len(traction_kg), desc="balloons", unit="run",
+              leave=False) as bar:
+        def step(name: str) -> None:
+            if bar.n or name != balloons.label(geometries[0]) + f", {traction_kg[0]:g} kg":
+                bar.update()
+            bar.set_postfix_str(name)
+
+        md = balloons.run_all(p, geometries, traction_kg, args.out, args.scenario, progress=step)
+        bar.update(bar.total - bar.n)
+    print(f"Full cervix, balloon geometries and tractions (scenario {args.scenario})\n")
+    print(md)
+    print(f"table, plot and runs in {Path(args.out)}/")
+
+
 def _params() -> None:
     for name, default, allowed, doc in params_mod.describe():
         print(f"{name:32s} {default!s:>10}  {allowed:18s} {doc}")
@@ -92,7 +121,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "params":
             _params()
             return 0
-        p = params_mod.load(args.config, args.assign)
+        if args.command == "balloons":
+            _balloons(args, params_mod.read_toml(args.config) if args.config else {})
+            return 0
+        model = getattr(args, "model", "quarter")
+        p = params_mod.load(args.config, args.assign, base=params_mod.defaults(model))
         if args.command == "simulate":
             _simulate(args, p)
         elif args.command == "reproduce":
@@ -100,6 +133,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParameterError as exc:
         print(f"cervixmj: error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:  # a run that failed numerically: say why, write nothing more
+        print(f"cervixmj: run failed: {exc}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -23,6 +23,7 @@ QUARTER_XML = MODELS_DIR / "cervix_quarter.xml"
 FULL_XML = MODELS_DIR / "cervix_full.xml"
 N_ARMS = 4
 WALL_HALF_WIDTH = 1.1  # x l: each arm's contact plate reaches past its neighbours' edges
+UTERUS_INCLINE_DEG = 60.0  # lower uterine segment plates, from the horizontal
 # The balloon starts resting on the closed inner os, 10 um into it, so that its contacts
 # exist from the first step (a 10 s step from rest would otherwise carry it through).
 BALLOON_GAP_M = -1e-5
@@ -100,6 +101,7 @@ def full_spec(p: Params) -> mujoco.MjSpec:
         wall = spec.geom("wall" + suffix)
         wall.pos = [-l / 2.0, 0.0, 0.0]
         wall.size = [l / 2.0, WALL_HALF_WIDTH * l, p.arm_radius_cm / 100.0]
+        _place_uterus(spec.geom("uterus" + suffix), anchor_radius=l + p.initial_opening_m)
     _apply_options(spec, p)
     spec.geom("canal_axis").fromto[5] = -p.cervix_length_cm / 100.0
     for name in ("external_os", "catheter"):
@@ -124,6 +126,15 @@ def full_spec(p: Params) -> mujoco.MjSpec:
     angle = np.radians(p.traction_angle_deg)
     spec.actuator("traction").gear = [np.sin(angle), 0.0, -np.cos(angle), 0.0, 0.0, 0.0]
     return spec
+
+
+def _place_uterus(geom, anchor_radius: float) -> None:
+    """Put a lower-uterine-segment plate's inner face on the line rising from the anchor."""
+    phi = np.radians(UTERUS_INCLINE_DEG)
+    half_length, _, half_thickness = geom.size
+    up = np.array([np.cos(phi), 0.0, np.sin(phi)])  # along the plate, away from the os
+    inward = np.array([-np.sin(phi), 0.0, np.cos(phi)])  # its face normal, towards the balloon
+    geom.pos = np.array([anchor_radius, 0.0, 0.0]) + half_length * up - half_thickness * inward
 
 
 def build(p: Params, model: str) -> mujoco.MjModel:

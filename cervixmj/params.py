@@ -103,7 +103,9 @@ class Params:
     balloon_aspect: float = _field(
         1.0, "ellipsoid axial/radial semi-axis ratio (1 = sphere)", Bounds(0.0, 10.0, True))
     balloon_friction: float = _field(
-        0.0, "Coulomb friction between balloon and tissue (0 = frictionless)", Bounds(0.0, 2.0))
+        0.0, "Coulomb friction between balloon and tissue (0 = frictionless; above 0.3 "
+        "MuJoCo's convex friction lifts the sliding balloon off the wall, docs/full-model.md)",
+        Bounds(0.0, 0.3))
     traction_angle_deg: float = _field(
         0.0, "tilt of the catheter's pull off the canal axis, towards arm 0", Bounds(-45.0, 45.0))
     cervix_length_cm: float = _field(
@@ -230,15 +232,18 @@ def defaults(model: str = "quarter") -> Params:
 
 
 def load(
-    config: str | Path | None = None,
+    config: str | Path | Mapping[str, Any] | None = None,
     assignments: Iterable[str] = (),
     overrides: Mapping[str, Any] | None = None,
     base: Params | None = None,
 ) -> Params:
-    """Defaults (or ``base``), then the TOML file's keys, then ``--set`` assignments."""
+    """Defaults (or ``base``), then the TOML file's keys (or a parsed mapping), then
+    ``--set`` assignments."""
     values = (base or Params()).as_dict()
     layers: list[Mapping[str, Any]] = []
-    if config is not None:
+    if isinstance(config, Mapping):
+        layers.append(config)
+    elif config is not None:
         layers.append(read_toml(config))
     layers.append(dict(parse_assignment(a) for a in assignments))
     if overrides:

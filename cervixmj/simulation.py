@@ -21,6 +21,8 @@ from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory, sample_times, summarize
 
 MODELS = ("quarter", "full")
+#: A contact this deep means the balloon went through a wall within a step (tunnelling).
+TUNNEL_DEPTH_M = 0.0025
 
 
 class Induction:
@@ -159,9 +161,15 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
         opening = d.qpos[sim.dof_p1].sum() / n_arms
         if not np.isfinite(opening):
             raise RuntimeError(f"simulation diverged at t = {t_next:.0f} s")
-        if sim.balloon >= 0 and sim.balloon_z_m() < expelled_z:
-            end_reason = "expelled"
-            break
+        if sim.balloon >= 0:
+            depth = log["balloon"][-1, 4]
+            if depth > TUNNEL_DEPTH_M:
+                raise RuntimeError(
+                    f"balloon went {100 * depth:.2f} cm into the cervix wall at t = {t_next:.0f} s: "
+                    f"the contact did not hold at timestep_s = {h:g}; use a smaller timestep")
+            if sim.balloon_z_m() < expelled_z:
+                end_reason = "expelled"
+                break
         if opening >= stop_p1:
             end_reason = "full_dilation"
             break
@@ -249,6 +257,6 @@ def _full_summary(sim: Induction, log: _Log, held: slice, columns: dict[str, np.
     if sim.balloon >= 0:
         b = log["balloon"]
         out["peak_contact_force_N"] = float(b[held, 3].max())
-        out["max_penetration_cm"] = float(100 * b[held, 4].max())
+        out["max_penetration_cm"] = float(100 * b[:, 4].max())  # at any time, passage included
         out["final_balloon_z_cm"] = float(100 * b[-1, 2])
     return out

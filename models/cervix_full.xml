@@ -16,7 +16,15 @@
 
   <!-- As in cervix_quarter.xml: implicit springs, dampers and constraint rows. -->
   <option timestep="10" integrator="discrete" gravity="0 0 -9.81" solver="Newton"
-          iterations="50" tolerance="1e-12">
+          iterations="50" tolerance="1e-12" cone="elliptic">
+    <!--
+      refsafe off, contact solref 0.001 s: each contact removes its overlap within one step
+      (the rigid limit, stable under discrete), so a balloon resting on the walls ends every
+      step slightly inside them and its contacts persist into the next step. With refsafe
+      on, the softened rows let the walls retreat from under the balloon, the contact is
+      lost, and the next 10 s step carries the balloon straight through. Elliptic cones
+      keep frictional contacts just as persistent (pyramidal ones separated at once).
+    -->
     <flag refsafe="disable"/>
   </option>
 
@@ -57,6 +65,17 @@
       <geom type="box" contype="2" conaffinity="0" condim="1" friction="0 0 0"
             solref="0.001 1" solimp="0.9999 0.9999 0.001" material="wall" group="2"/>
     </default>
+    <default class="uterus">
+      <!--
+        The lower uterine segment around the balloon: four static plates rising at 60
+        degrees from the anchor ring, 8 cm long. Without them an off-axis pull slides the
+        balloon sideways off the closed os (the arms are flat at the start). 60 degrees
+        leaves room for any balloon up to 1.73 l in radius (200 mL: 3.63 cm < 3.9 cm).
+      -->
+      <geom type="box" size="0.04 0.08 0.001" contype="2" conaffinity="0" condim="1"
+            friction="0 0 0" solref="0.001 1" solimp="0.9999 0.9999 0.001"
+            material="uterus" group="2"/>
+    </default>
     <default class="balloon">
       <!--
         Nearly hard contact (solimp 0.9999 here and on the walls: MuJoCo mixes the two
@@ -74,6 +93,7 @@
     <material name="tissue" rgba="0.85 0.45 0.45 1"/>
     <material name="anchor" rgba="0.35 0.35 0.4 1"/>
     <material name="wall" rgba="0.85 0.45 0.45 0.25"/>
+    <material name="uterus" rgba="0.75 0.55 0.55 0.15"/>
     <material name="balloon" rgba="0.95 0.85 0.3 0.8"/>
   </asset>
 
@@ -90,6 +110,8 @@
 
     <!-- Arm 0: the quarter mechanism of cervix_quarter.xml, turned 0 degrees about the axis. -->
     <frame name="quarter_0" euler="0 0 0">
+      <!-- Lower uterine segment above arm 0 (static): see class "uterus". -->
+      <geom name="uterus_0" class="uterus" pos="0.043366 0 0.034141" euler="0 -60 0"/>
       <body name="arm_0" pos="0.0225 0 0">
         <geom name="anchor_0" class="visual" type="sphere" size="0.002" material="anchor"/>
         <joint name="R1_0" class="pin"/>
@@ -115,6 +137,8 @@
     </frame>
     <!-- Arm 1: the quarter mechanism of cervix_quarter.xml, turned 90 degrees about the axis. -->
     <frame name="quarter_1" euler="0 0 90">
+      <!-- Lower uterine segment above arm 1 (static): see class "uterus". -->
+      <geom name="uterus_1" class="uterus" pos="0.043366 0 0.034141" euler="0 -60 0"/>
       <body name="arm_1" pos="0.0225 0 0">
         <geom name="anchor_1" class="visual" type="sphere" size="0.002" material="anchor"/>
         <joint name="R1_1" class="pin"/>
@@ -140,6 +164,8 @@
     </frame>
     <!-- Arm 2: the quarter mechanism of cervix_quarter.xml, turned 180 degrees about the axis. -->
     <frame name="quarter_2" euler="0 0 180">
+      <!-- Lower uterine segment above arm 2 (static): see class "uterus". -->
+      <geom name="uterus_2" class="uterus" pos="0.043366 0 0.034141" euler="0 -60 0"/>
       <body name="arm_2" pos="0.0225 0 0">
         <geom name="anchor_2" class="visual" type="sphere" size="0.002" material="anchor"/>
         <joint name="R1_2" class="pin"/>
@@ -165,6 +191,8 @@
     </frame>
     <!-- Arm 3: the quarter mechanism of cervix_quarter.xml, turned 270 degrees about the axis. -->
     <frame name="quarter_3" euler="0 0 270">
+      <!-- Lower uterine segment above arm 3 (static): see class "uterus". -->
+      <geom name="uterus_3" class="uterus" pos="0.043366 0 0.034141" euler="0 -60 0"/>
       <body name="arm_3" pos="0.0225 0 0">
         <geom name="anchor_3" class="visual" type="sphere" size="0.002" material="anchor"/>
         <joint name="R1_3" class="pin"/>

@@ -1,0 +1,216 @@
+"""The four-arm cervix with a balloon (models/cervix_full.xml), checked with real MuJoCo."""
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from cervixmj import reference, simulate
+from cervixmj.cli import main
+from cervixmj.model import BALLOON_GAP_M, FULL_XML, build
+from cervixmj.outputs import read_csv
+from cervixmj.params import defaults
+
+ARMS = range(4)
+
+
+@pytest.fixture(scope="module")
+def full_default():
+    return simulate(defaults("full"), "pin", "full")
+
+
+def run(**changes):
+    return simulate(defaults("full").replace(**changes), "pin", "full")
+
+
+def mid(traj):
+    """Samples over the middle half of a run."""
+    t = traj["time_s"] / traj["time_s"][-1]
+    return (t > 0.25) & (t < 0.75)
+
+
+def test_xml_loads_alone_and_equals_the_built_default():
+    xml = mujoco.MjModel.from_xml_path(str(FULL_XML))
+    built = build(defaults("full"), "full")
+    names = [xml.joint(i).name for i in range(xml.njnt)]
+    assert names == [f"{j}_{k}" for k in ARMS for j in ("R1", "P1", "P2", "R2")] + ["balloon"]
+    assert xml.nv == 4 * 4 + 6
+    for field in ("dof_armature", "dof_damping", "body_mass", "body_pos", "geom_size", "geom_pos",
+                  "actuator_gear", "geom_condim", "geom_solimp"):
+        np.testing.assert_allclose(getattr(xml, field), getattr(built, field), rtol=1e-5,
+                                   atol=1e-9, err_msg=field)
+
+
+def test_variants_are_built_from_parameters():
+    m = build(defaults("full").replace(balloon_fill_ml=60.0), "full")
+    g = m.geom("balloon").id
+    assert m.geom_size[g, 0] * 200 == pytest.approx((6 * 60 / np.pi) ** (1 / 3), rel=1e-6)  # 4.86 cm
+    assert m.body_mass[m.body("balloon").id] == pytest.approx(0.060)
+    m = build(defaults("full").replace(balloon_shape="ellipsoid", balloon_aspect=2.0), "full")
+    g = m.geom("balloon").id
+    assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_ELLIPSOID
+    assert m.geom_size[g, 2] == pytest.approx(2 * m.geom_size[g, 0])
+    assert 4 / 3 * np.pi * m.geom_size[g, 0] ** 2 * m.geom_size[g, 2] == pytest.approx(30e-6)
+    m = build(defaults("full").replace(balloon_friction=0.2, traction_angle_deg=30.0), "full")
+    assert m.geom_condim[m.geom("balloon").id] == 3
+    np.testing.assert_allclose(m.actuator_gear[m.actuator("traction").id, :3],
+                               [0.5, 0.0, -np.cos(np.radians(30))], atol=1e-12)
+    m = build(defaults("full").replace(traction_mode="tip"), "full")
+    assert "balloon" not in [m.body(i).name for i in range(m.nbody)]
+    # Arms never collide with each other: only balloon pairs pass the contype filter.
+    walls = [m.geom(f"wall_{k}").id for k in ARMS]
+    assert all(m.geom_contype[a] & m.geom_conaffinity[b] == 0 for a in walls for b in walls)
+
+
+def test_tip_traction_reproduces_the_quarter_model():
+    p = defaults("full").replace(traction_mode="tip", max_time_h=7.0)
+    full = simulate(p, "both", "full")
+    ref = reference.solve(p, "both")
+    for k in ARMS:
+        dil = np.interp(full["time_s"], ref["time_s"], ref["dilation_cm"])
+        assert np.abs(full[f"dilation_cm_arm{k}"] - dil).max() <= 0.02
+        assert full.summary[f"max_k1_Nm_per_rad_arm{k}"] == pytest.approx(
+            ref.summary["max_k1_Nm_per_rad"], rel=0.03)
+        assert full.summary[f"max_k2_N_per_m_arm{k}"] == pytest.approx(
+            ref.summary["max_k2_N_per_m"], rel=0.03)
+    assert full.summary["end_time_h"] == pytest.approx(ref.summary["end_time_h"], rel=0.01)
+
+
+def test_centred_balloon_keeps_four_arms_symmetric(full_default):
+    dil = np.stack([full_default[f"dilation_cm_arm{k}"] for k in ARMS])
+    assert np.abs(dil - dil.mean(axis=0)).max() < 1e-3
+    assert np.abs(full_default["balloon_x_cm"]).max() < 1e-3
+    assert np.abs(full_default["balloon_y_cm"]).max() < 1e-3
+
+
+@pytest.mark.parametrize("controller", ["per_arm", "shared"])
+def test_off_axis_pull_opens_the_side_it_pulls_towards(controller):
+    traj = run(traction_angle_deg=20.0, controller=controller)
+    sel = mid(traj)
+    d = [traj[f"dilation_cm_arm{k}"][sel] for k in ARMS]
+    assert (d[0] > d[2] + 0.1).all()  # arm 0 is on the +x side the catheter pulls towards
+    np.testing.assert_allclose(d[1], d[3], atol=1e-3)  # the pull's plane stays a mirror plane
+    assert (traj["balloon_x_cm"][sel] > 0.01).all()
+    assert np.abs(traj["balloon_y_cm"]).max() < 1e-3
+
+
+def test_30ml_balloon_is_expelled_near_its_diameter_in_clinical_range(full_default):
+    s = full_default.summary
+    assert s["end_reason"] == "expelled"
+    diameter_cm = (6 * 30 / np.pi) ** (1 / 3)
+    # Dilation at expulsion: the balloon's 3.86 cm plus the two 1 mm wall surfaces.
+    assert diameter_cm <= s["dilation_at_expulsion_cm"] <= diameter_cm + 0.25
+    assert 3.5 <= s["dilation_at_expulsion_cm"] <= 4.5  # "roughly 4 cm" (PHYSICS-NOTES §7)
+    assert 0.5 <= s["expulsion_time_h"] <= 10.0
+
+
+@pytest.mark.parametrize("fill_ml", [60.0, 80.0])
+def test_balloon_wider_than_cervix_is_not_expelled(fill_ml):
+    s = run(balloon_fill_ml=fill_ml).summary
+    assert s["end_reason"] == "full_dilation"
+    assert s["expulsion_time_h"] is None and s["dilation_at_expulsion_cm"] is None
+    assert s["final_balloon_z_cm"] > -2.25
+
+
+def test_larger_balloon_is_expelled_later():
+    times = [run(balloon_fill_ml=v).summary["expulsion_time_h"] for v in (20.0, 30.0, 40.0)]
+    assert times[0] < times[1] < times[2]
+
+
+def test_more_traction_needs_stiffer_springs():
+    k = [run(traction_total_N=kg * 9.81).summary["max_k1_Nm_per_rad"] for kg in (0.25, 0.5, 1.0)]
+    assert k[0] < k[1] < k[2]
+
+
+def test_no_load_opens_nothing():
+    """No traction and no gravity: nothing may open the cervix (no drift from contacts,
+    closures or regularisation)."""
+    traj = run(traction_total_N=0.0, gravity_m_per_s2=0.0)
+    assert traj.summary["end_reason"] == "max_time"
+    assert np.abs(traj["dilation_cm"]).max() < 1e-6
+    # The balloon starts 10 um inside the closed os (model.BALLOON_GAP_M); the first step
+    # pushes that out, then nothing moves.
+    z = traj["balloon_z_cm"]
+    assert z[1] - z[0] == pytest.approx(-100 * BALLOON_GAP_M, abs=1e-5)
+    assert np.abs(z[1:] - z[1]).max() < 1e-6
+
+
+def test_weight_alone_opens_the_cervix_with_the_papers_gravity():
+    """A finding, kept as a regression: with gravity along the canal (Table 1) and the
+    paper's law (no baseline stiffness), the tissue's and the balloon's weight alone open
+    the cervix at the controlled rate; zero traction is not zero load."""
+    s = run(traction_total_N=0.0).summary
+    assert s["end_reason"] == "expelled"
+    assert s["max_k1_Nm_per_rad"] < run().summary["max_k1_Nm_per_rad"]
+
+
+@pytest.mark.parametrize("changes", [{}, {"balloon_fill_ml": 20.0}, {"balloon_fill_ml": 40.0},
+                                     {"traction_total_N": 9.81},
+                                     {"balloon_shape": "ellipsoid", "balloon_aspect": 1.5},
+                                     {"balloon_friction": 0.2}])
+def test_no_deep_penetration_and_closed_loops(changes):
+    s = run(**changes).summary
+    assert s["max_penetration_cm"] <= 0.05
+    assert s["max_closure_error_cm"] < 1e-3
+
+
+def test_halving_the_timestep_changes_expulsion_time_by_under_1_percent(full_default):
+    fine = run(timestep_s=defaults("full").timestep_s / 2).summary["expulsion_time_h"]
+    assert abs(fine / full_default.summary["expulsion_time_h"] - 1.0) < 0.01
+
+
+@pytest.mark.parametrize("controller", ["per_arm", "shared"])
+def test_controllers_track_with_contact(controller):
+    traj = run(controller=controller)
+    sel = mid(traj)
+    err = traj["dilation_rate_cm_per_h"][sel] - traj["desired_rate_cm_per_h"][sel]
+    assert np.abs(err).max() < 0.02
+    k = traj["k1_Nm_per_rad_arm0"][sel]
+    assert np.abs(np.diff(k, 2)).max() < 1e-2 * k.max()
+
+
+def test_simulate_full_writes_the_full_outputs(tmp_path):
+    out = tmp_path / "full"
+    assert main(["simulate", "--model", "full", "--set", "balloon_fill_ml=20", "--out", str(out)]) == 0
+    cols = read_csv(out / "trajectory.csv")
+    for name in ["balloon_x_cm", "balloon_y_cm", "balloon_z_cm", "contact_force_N"] + [
+            f"{c}_arm{k}" for k in ARMS for c in ("dilation_cm", "k1_Nm_per_rad", "k2_N_per_m")]:
+        assert name in cols, name
+    s = json.loads((out / "summary.json").read_text())
+    assert s["end_reason"] == "expelled" and s["expulsion_time_h"] > 0
+    for key in ["dilation_at_expulsion_cm", "peak_contact_force_N"] + [
+            f"max_k1_Nm_per_rad_arm{k}" for k in ARMS]:
+        assert s[key] is not None, key
+    assert s["params"]["max_time_h"] == 10.0  # the full model's default
+
+
+@pytest.mark.parametrize("assignment", ["balloon_fill_ml=0.5", "balloon_fill_ml=201",
+                                        "balloon_aspect=0", "balloon_aspect=-1",
+                                        "traction_angle_deg=46", "traction_angle_deg=-50",
+                                        "balloon_shape=cube", "balloon_friction=0.5",
+                                        "controller=central"])
+def test_bad_balloon_parameters_exit_2(tmp_path, capsys, assignment):
+    out = tmp_path / "x"
+    assert main(["simulate", "--model", "full", "--set", assignment, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cervixmj: error: parameter " + assignment.split("=")[0])
+    assert not out.exists()
+
+
+def test_balloons_command_writes_table_and_plot(tmp_path):
+    cfg = tmp_path / "b.toml"
+    cfg.write_text('[balloons]\ngeometries = [{balloon_fill_ml = 20}, {balloon_fill_ml = 80}]\n'
+                   'traction_kg = [0.5]\n')
+    out = tmp_path / "bal"
+    assert main(["balloons", "--config", str(cfg), "--out", str(out)]) == 0
+    rows = (out / "balloons.csv").read_text().splitlines()
+    assert len(rows) == 3
+    header = rows[0].split(",")
+    for col in ("expulsion_time_h", "dilation_at_expulsion_cm", "max_k1_Nm_per_rad",
+                "peak_contact_force_N"):
+        assert col in header
+    assert rows[1].split(",")[header.index("end_reason")] == "expelled"
+    assert rows[2].split(",")[header.index("end_reason")] == "full_dilation"
+    assert (out / "balloons.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "balloons.md").exists()
