@@ -132,17 +132,15 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
     law = control.ImplicitLaw(sim.n_law)
     h = p.timestep_s
     n_max = int(np.ceil(p.max_time_h * 3600.0 / h - 1e-9))
-    widths = {"t": 1, "q": 4 * n_arms, "rate": n_arms, "desired": 1, "e": n_arms}
+    widths = {"t": 1, "qpos": sim.model.nq, "rate": n_arms, "desired": 1, "e": n_arms}
     if sim.balloon >= 0:
         widths["balloon"] = 5
     log = _Log(n_max + 1, widths)
     stop_p1 = p.full_dilation_cm / 200.0 - p.initial_opening_m  # on the mean qpos[P1]
     expelled_z = -p.cervix_length_cm / 100.0
 
-    qadr = sim.qadr.ravel()
-
     def record(t: float, desired: float, e: np.ndarray) -> None:
-        log.add(t=t, q=d.qpos[qadr], rate=sim.arm_rates_cm_per_h(), desired=desired, e=e)
+        log.add(t=t, qpos=d.qpos, rate=sim.arm_rates_cm_per_h(), desired=desired, e=e)
         if sim.balloon >= 0:
             log.rows[log.n - 1, log.slices["balloon"]] = sim.balloon_state()
 
@@ -177,7 +175,7 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
     t_log = log["t"][:, 0]
     end_s = float(t_log[-1])
     if end_reason == "full_dilation":
-        end_s = _crossing_time(t_log, log["q"][:, 1::4].mean(axis=1), stop_p1)
+        end_s = _crossing_time(t_log, log["qpos"][:, sim.dof_p1].mean(axis=1), stop_p1)
     elif end_reason == "expelled":
         end_s = _crossing_time(t_log, -log["balloon"][:, 2], -expelled_z)
     t = sample_times(end_s, p.sample_interval_s)
@@ -193,7 +191,19 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
     summary["controller_probes_per_step"] = law.probes / max(log.n - 1, 1)
     if model == "full":
         summary.update(_full_summary(sim, log, held, columns, end_reason, end_s))
-    return Trajectory(columns, summary)
+    return Trajectory(columns, summary, qpos=_sample_qpos(sim.model, log, t))
+
+
+def _sample_qpos(model: mujoco.MjModel, log: _Log, t: np.ndarray) -> np.ndarray:
+    """Joint positions on the output grid, for rendering and recording: linear in time,
+    quaternions renormalised (the balloon turns little between samples)."""
+    t_log, qpos = log["t"][:, 0], log["qpos"]
+    out = np.stack([np.interp(t, t_log, qpos[:, j]) for j in range(model.nq)], axis=1)
+    for j in range(model.njnt):
+        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+            a = model.jnt_qposadr[j] + 3
+            out[:, a:a + 4] /= np.linalg.norm(out[:, a:a + 4], axis=1, keepdims=True)
+    return out
 
 
 def _crossing_time(t: np.ndarray, x: np.ndarray, level: float) -> float:
@@ -210,7 +220,7 @@ def _columns(sim: Induction, log: _Log, t: np.ndarray) -> dict[str, np.ndarray]:
         values = log[block]
         return np.stack([np.interp(t, t_log, values[:, j]) for j in range(values.shape[1])], axis=1)
 
-    q = at("q").reshape(len(t), sim.n_arms, 4)
+    q = at("qpos")[:, sim.qadr]  # samples x arms x (R1, P1, P2, R2)
     theta, p1, p2, theta2 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     e, rate = at("e"), at("rate")
     residual = kinematics.eq4_residual(theta, theta2, p.initial_opening_m + p1, p2,
@@ -234,6 +244,8 @@ def _columns(sim: Induction, log: _Log, t: np.ndarray) -> dict[str, np.ndarray]:
     if sim.model_name == "full":
         for k in range(sim.n_arms):
             columns[f"dilation_cm_arm{k}"] = dilation[:, k]
+            columns[f"effacement_cm_arm{k}"] = 100.0 * p2[:, k]
+            columns[f"theta_R1_rad_arm{k}"] = theta[:, k]
             columns[f"k1_Nm_per_rad_arm{k}"] = sim.g1 * e[:, k]
             columns[f"k2_N_per_m_arm{k}"] = sim.g2 * e[:, k]
         if sim.balloon >= 0:

@@ -29,6 +29,8 @@ COLUMNS = (
 class Trajectory:
     columns: dict[str, np.ndarray]
     summary: dict[str, Any]
+    #: MuJoCo joint positions on the same grid (engine runs only), to render or record
+    qpos: np.ndarray | None = None
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
