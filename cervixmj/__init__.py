@@ -4,10 +4,19 @@ Library entry points: :func:`simulate` (MuJoCo), :func:`reference_solve` (the re
 that judges it), :class:`Params` and :func:`load_params`.
 """
 
-from cervixmj.params import ParameterError, Params
-from cervixmj.params import load as load_params
-from cervixmj.reference import solve as reference_solve
-from cervixmj.simulation import simulate
+import os
+import sys
+
+# MuJoCo chooses its OpenGL backend once, when it is first imported. On Linux default to
+# EGL, which renders off-screen without a display (Mesa's software EGL needs no GPU);
+# an explicit MUJOCO_GL always wins. Import cervixmj before mujoco for this to apply.
+if sys.platform.startswith("linux"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+from cervixmj.params import ParameterError, Params  # noqa: E402
+from cervixmj.params import load as load_params  # noqa: E402
+from cervixmj.reference import solve as reference_solve  # noqa: E402
+from cervixmj.simulation import simulate  # noqa: E402
 
 __all__ = ["ParameterError", "Params", "load_params", "reference_solve", "simulate"]
 __version__ = "0.1.0"

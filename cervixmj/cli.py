@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+
+import cervixmj  # noqa: F401  (first: sets MuJoCo's default OpenGL backend before mujoco loads)
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -44,6 +46,20 @@ def _parser() -> argparse.ArgumentParser:
     bal.add_argument("--out", required=True, metavar="DIR")
     bal.add_argument("--scenario", choices=SCENARIOS, default="pin")
     _add_param_args(bal)
+
+    ren = sub.add_parser("render", help="simulate once and render an off-screen training video")
+    ren.add_argument("--model", choices=("quarter", "full"), default="full")
+    ren.add_argument("--scenario", choices=SCENARIOS, default="pin")
+    ren.add_argument("--out", required=True, metavar="FILE",
+                     help="FILE.mp4 (H.264); with --gif a GIF; with --frames a folder of PNGs")
+    ren.add_argument("--seconds", type=float, default=30.0, help="video length (default 30)")
+    ren.add_argument("--fps", type=int, default=30)
+    ren.add_argument("--size", default="1280x720", metavar="WxH")
+    ren.add_argument("--camera", choices=("oblique", "side", "below", "cutaway"), default="oblique")
+    fmt = ren.add_mutually_exclusive_group()
+    fmt.add_argument("--gif", action="store_true", help="write an animated GIF instead of MP4")
+    fmt.add_argument("--frames", action="store_true", help="write numbered PNG frames into --out")
+    _add_param_args(ren)
 
     sub.add_parser("params", help="list every parameter, its default and allowed range")
     return ap
@@ -110,6 +126,42 @@ def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
     print(f"table, plot and runs in {Path(args.out)}/")
 
 
+def _video_options(args: argparse.Namespace) -> tuple[int, int]:
+    """Check --size/--seconds/--fps before anything runs; (width, height)."""
+    try:
+        width, height = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise ParameterError(f"--size {args.size!r}: expected WIDTHxHEIGHT, e.g. 1280x720") from None
+    if not (16 <= width <= 3840 and 16 <= height <= 2160) or width % 2 or height % 2:
+        raise ParameterError(f"--size {args.size!r}: width and height must be even, 16-3840 x 16-2160")
+    if not (0.0 < args.seconds <= 600.0):
+        raise ParameterError(f"--seconds {args.seconds:g}: must be in (0, 600]")
+    if not (1 <= args.fps <= 120):
+        raise ParameterError(f"--fps {args.fps}: must be in [1, 120]")
+    return width, height
+
+
+def _render(args: argparse.Namespace, p: params_mod.Params) -> None:
+    from cervixmj import render
+    from cervixmj.simulation import simulate
+
+    size = _video_options(args)
+    fmt = "gif" if args.gif else "frames" if args.frames else "mp4"
+    with _progress_hours(p.max_time_h, f"simulate {args.model}") as bar:
+        traj = simulate(p, args.scenario, args.model,
+                        progress=lambda t: bar.update(round(t / 3600.0 - bar.n, 3)))
+    with tqdm(desc="render", unit="frame", leave=False) as bar:
+        def update(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        frames = render.render_frames(traj, p, args.model, seconds=args.seconds, fps=args.fps,
+                                      size=size, camera_name=args.camera, progress=update)
+    out = render.write(frames, args.out, fmt, args.fps)
+    print(f"{len(frames)} frames {size[0]}x{size[1]} ({args.camera}) of a "
+          f"{traj.summary['end_time_h']:.2f} h induction -> {out}")
+
+
 def _params() -> None:
     for name, default, allowed, doc in params_mod.describe():
         print(f"{name:32s} {default!s:>10}  {allowed:18s} {doc}")
@@ -130,10 +182,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             _simulate(args, p)
         elif args.command == "reproduce":
             _reproduce(args, p)
+        elif args.command == "render":
+            _render(args, p)
     except ParameterError as exc:
         print(f"cervixmj: error: {exc}", file=sys.stderr)
         return 2
-    except RuntimeError as exc:  # a run that failed numerically: say why, write nothing more
+    except RuntimeError as exc:  # a failed run or no OpenGL: say why, write nothing more
         print(f"cervixmj: run failed: {exc}", file=sys.stderr)
         return 1
     return 0

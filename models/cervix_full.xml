@@ -99,8 +99,8 @@
 
   <worldbody>
     <light name="top" pos="0 0 0.3" dir="0 0 -1"/>
-    <!-- Canal axis, the line the catheter pulls along, down to the outer end of the canal. -->
-    <geom name="canal_axis" class="visual" type="cylinder" fromto="0 0 0.06 0 0 -0.0225"
+    <!-- Canal axis, the line the catheter pulls along, from the inner to the outer os. -->
+    <geom name="canal_axis" class="visual" type="cylinder" fromto="0 0 0 0 0 -0.0225"
           size="0.0005" rgba="0.2 0.2 0.2 0.4"/>
     <!-- The outer end of the canal (cervix_length_cm = 2.25, as the paper assumes). -->
     <site name="external_os" pos="0 0 -0.0225" type="cylinder" size="0.026 0.0002"
