@@ -16,10 +16,13 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 demo: $(STAMP)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/cervixmj reproduce --out results/reproduce
+	$(BIN)/cervixmj reproduce --out results/reproduce
+	$(BIN)/cervixmj simulate --model full --out results/full --rrd results/full.rrd
+	$(BIN)/cervixmj balloons --out results/balloons
+	$(BIN)/cervixmj render --model full --camera cutaway --size 1280x720 --out results/full_cutaway.mp4
 
 test: $(STAMP)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
 	$(BIN)/ruff check cervixmj tests viz benchmarks

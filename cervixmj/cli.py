@@ -36,6 +36,7 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--scenario", choices=SCENARIOS, default="pin",
                      help="which springs the controller softens (paper: pin, slide, both)")
     sim.add_argument("--out", required=True, metavar="DIR")
+    sim.add_argument("--rrd", metavar="FILE.rrd", help="also record the run for `rerun FILE.rrd`")
     _add_param_args(sim)
 
     rep = sub.add_parser("reproduce", help="the paper's three scenarios vs its reported values")
@@ -80,6 +81,10 @@ def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
 
         traj = simulate(p, args.scenario, args.model, progress=update)
     out = write_run(traj, args.out)
+    if args.rrd:
+        from cervixmj.recording import record
+
+        print(f"recording -> {record(traj, args.rrd, p, args.model)} (open with: rerun {args.rrd})")
     s = traj.summary
     if args.model == "full" and s["expulsion_time_h"] is not None:
         print(f"balloon expelled at {s['expulsion_time_h']:.3f} h, "
