@@ -1,4 +1,4 @@
-"""Command line: ``cervixmj simulate | reproduce | params``.
+"""Command line: ``cervixmj simulate | reproduce | balloons | render | params``.
 
 Bad input (parameters, files, names) ends with one line on stderr and exit code 2, before
 anything is written.
@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-
-import cervixmj  # noqa: F401  (first: sets MuJoCo's default OpenGL backend before mujoco loads)
 from collections.abc import Sequence
 from pathlib import Path
 

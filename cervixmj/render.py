@@ -220,7 +220,8 @@ class _Overlay:
                       fill=(255, 255, 255, 255))
         # A thin timeline along the bottom edge: how far into the induction this frame is.
         h = frame.shape[0]
-        draw.rectangle((0, h - self.pad // 2 - 2, int(progress * frame.shape[1]), h), fill=(240, 200, 90, 220))
+        draw.rectangle((0, h - self.pad // 2 - 2, int(progress * frame.shape[1]), h),
+                       fill=(240, 200, 90, 220))
         return np.asarray(img)
 
 
