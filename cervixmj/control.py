@@ -52,95 +52,119 @@ def spring_constants(g1: float, g2: float, rate_error_cm_per_h: float) -> tuple[
 
 class ImplicitLaw:
     """Evaluates the law at the *end* of each step: e = max(r(e) - r_d, 0) with r(e) the rates
-    the step produces when the springs are set from e (one e per controlled arm).
+    the step produces when the springs are set from e; one e per controlled arm, for each of
+    ``nsim`` inductions stepped together.
 
     Why: the cervix is so overdamped that the opening speed follows the spring torque within
     one step, so K = G e with e measured at the start of the step is a discrete loop with a
     gain in the thousands per step and never settles (PHYSICS-NOTES §4;
     tests/test_controller.py shows it). Solving for the consistent e is a root of
-    g(e) = r(e) - r_d - e, a decreasing map; ``probe(e)`` re-runs the step from the saved
-    state. Arms pushed by one balloon are coupled, so this is Newton's method with a
-    Broyden-updated Jacobian (the secant method for one arm), carried over from step to step
-    and re-measured by finite differences only when it stops converging. The first guess
-    extrapolates the last two solutions. Arms whose spring would go negative are clamped at
-    zero (the active set), exactly as the paper's law.
+    g(e) = r(e) - r_d - e, a decreasing map; ``probe(e, ids)`` re-runs the step of the
+    inductions ``ids`` from their saved state and returns every induction's rates. Arms
+    pushed by one balloon are coupled, so this is Newton's method with a Broyden-updated
+    Jacobian (the secant method for one arm), carried over from step to step and re-measured
+    by finite differences only when it stops converging. The first guess extrapolates the
+    last two solutions. Arms whose spring would go negative are clamped at zero (the active
+    set), exactly as the paper's law. Every induction iterates on its own data alone, so a
+    batch gives each the same numbers as a batch of one.
 
     ``tol_cm_per_h`` bounds |g| of the accepted step: the rate then obeys the law to within
     that, so K is off by at most gain x tol (1e-6 cm/h: 2e-5 N m/rad for the pin gain).
     """
 
-    def __init__(self, n: int, tol_cm_per_h: float = 1e-6, max_iter: int = 40,
+    def __init__(self, n: int, nsim: int = 1, tol_cm_per_h: float = 1e-6, max_iter: int = 40,
                  refresh_after: int = 4):
-        self.n = n
-        self.e = np.zeros(n)  # last solution
-        self.e_before = np.zeros(n)  # the one before, for the extrapolated guess
-        self.jac = -np.eye(n) if n == 1 else None  # dg/de; None: measure it
+        self.n, self.nsim = n, nsim
+        self.e = np.zeros((nsim, n))  # last solutions
+        self.e_before = np.zeros((nsim, n))  # the ones before, for the extrapolated guess
+        self.jac = np.tile(-np.eye(n), (nsim, 1, 1))  # dg/de per induction
+        self.have_jac = np.full(nsim, n == 1)  # one arm: start the secant from slope -1
         self.tol = tol_cm_per_h
         self.max_iter = max_iter
         self.refresh_after = refresh_after
         self.probes = 0
 
-    def _residual(self, probe, e: np.ndarray, desired) -> np.ndarray:
+    def _residual(self, probe, e: np.ndarray, ids: np.ndarray, desired) -> np.ndarray:
         self.probes += 1
-        return probe(e) - desired - e
+        return probe(e, ids) - desired - e
 
-    def _measure_jacobian(self, probe, e: np.ndarray, g: np.ndarray, desired) -> np.ndarray:
-        jac = np.empty((self.n, self.n))
+    def _measure_jacobian(self, probe, e, g, ids, desired) -> None:
         for j in range(self.n):
-            de = np.zeros(self.n)
-            de[j] = 1e-6 + 1e-4 * e[j]
-            jac[:, j] = (self._residual(probe, e + de, desired) - g) / de[j]
-        return jac
+            de = np.zeros_like(e)
+            de[:, j] = 1e-6 + 1e-4 * e[:, j]
+            gj = self._residual(probe, e + de, ids, desired)
+            self.jac[ids, :, j] = (gj[ids] - g[ids]) / de[ids, j, None]
+        self.have_jac[ids] = True
 
-    def solve(self, probe, desired_cm_per_h: float | np.ndarray) -> np.ndarray:
-        """Find e for this step; on return the last ``probe`` call was made with it."""
-        if self.n == 1:
-            return self._solve_one(probe, desired_cm_per_h)
+    def solve(self, probe, desired_cm_per_h, ids: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """(e, failed) for the inductions ``ids`` (default: all); on return the last probe of
+        each of them was made with its e. ``failed`` marks those that did not converge."""
+        ids = np.ones(self.nsim, dtype=bool) if ids is None else ids.copy()
+        desired = np.broadcast_to(np.asarray(desired_cm_per_h, dtype=float).reshape(-1, 1),
+                                  (self.nsim, self.n)) if np.ndim(desired_cm_per_h) else desired_cm_per_h
+        if self.nsim == 1 and self.n == 1:
+            return self._solve_one(probe, float(np.asarray(desired).ravel()[0]))
         e = np.maximum(2.0 * self.e - self.e_before, 0.0)
-        g = self._residual(probe, e, desired_cm_per_h)
+        g = self._residual(probe, e, ids, desired)
+        active = ids
         for it in range(self.max_iter):
             clamped = (e == 0.0) & (g < 0.0)
-            if ((np.abs(g) <= self.tol) | clamped).all():
-                self.e_before, self.e = self.e, e
-                return e
-            if self.jac is None or (it and it % self.refresh_after == 0):
-                self.jac = self._measure_jacobian(probe, e, g, desired_cm_per_h)
-                self._residual(probe, e, desired_cm_per_h)  # the data must end on a real step
-            free = ~clamped
-            step = np.zeros(self.n)
-            if self.n == 1:
-                step[free] = -g[free] / self.jac[0, 0]
-            else:
-                step[free] = np.linalg.solve(self.jac[np.ix_(free, free)], -g[free])
-            e_new = np.maximum(e + step, 0.0)
-            g_new = self._residual(probe, e_new, desired_cm_per_h)
-            de, dg = e_new - e, g_new - g
-            if de @ de > 1e-30:  # Broyden's rank-one update (the secant for one arm)
-                jac = self.jac + np.outer(dg - self.jac @ de, de) / (de @ de)
-                if np.all(np.diag(jac) < 0.0):  # g decreases in each e: keep it so
-                    self.jac = jac
+            active = active & ~((np.abs(g) <= self.tol) | clamped).all(axis=1)
+            if not active.any():
+                break
+            refresh = active & (~self.have_jac | bool(it and it % self.refresh_after == 0))
+            if refresh.any():
+                self._measure_jacobian(probe, e, g, refresh, desired)
+                # the state must end on a real step at e for the inductions just probed
+                g[refresh] = self._residual(probe, e, refresh, desired)[refresh]
+            # Newton step on the free arms: clamped arms get identity rows and no step.
+            jac = self.jac[active].copy()
+            rhs = -g[active]
+            fixed = clamped[active]
+            jac[fixed] = 0.0
+            jac.transpose(0, 2, 1)[fixed] = 0.0
+            jac[fixed, np.nonzero(fixed)[1]] = 1.0
+            rhs[fixed] = 0.0
+            e_new = e.copy()
+            e_new[active] = np.maximum(e[active] + np.linalg.solve(jac, rhs[..., None])[..., 0], 0.0)
+            g_new = g.copy()
+            g_new[active] = self._residual(probe, e_new, active, desired)[active]
+            de, dg = (e_new - e)[active], (g_new - g)[active]
+            dede = np.einsum("si,si->s", de, de)
+            moved = dede > 1e-30
+            if moved.any():  # Broyden's rank-one update (the secant for one arm)
+                old = self.jac[active][moved]
+                upd = old + np.einsum("si,sj->sij", dg[moved] - np.einsum("sij,sj->si", old, de[moved]),
+                                      de[moved]) / dede[moved, None, None]
+                keep = (np.diagonal(upd, axis1=1, axis2=2) < 0.0).all(axis=1)  # g decreases in e
+                rows = np.nonzero(active)[0][moved][keep]
+                self.jac[rows] = upd[keep]
             e, g = e_new, g_new
-        raise RuntimeError(
-            f"controller did not converge: rate error residual {np.abs(g).max():.3g} cm/h")
+        done = ids & ~active
+        self.e_before[done], self.e[done] = self.e[done], e[done]
+        return e, active
 
-    def _solve_one(self, probe, desired: float) -> np.ndarray:
-        """The same iteration for a single arm in plain floats: Broyden in 1-D is the secant
-        method, and without numpy's per-call overhead the quarter model runs 25 % faster."""
-        slope = self.jac[0, 0]
-        e = max(2.0 * self.e[0] - self.e_before[0], 0.0)
-        arg = np.array([e])
-        g = probe(arg)[0] - desired - e
+    def _solve_one(self, probe, desired: float) -> tuple[np.ndarray, np.ndarray]:
+        """The same iteration for a single arm of a single induction in plain floats: Broyden
+        in 1-D is the secant method, and without numpy's per-call overhead the quarter model
+        runs 25 % faster."""
+        ids = np.ones(1, dtype=bool)
+        slope = self.jac[0, 0, 0]
+        e = max(2.0 * self.e[0, 0] - self.e_before[0, 0], 0.0)
+        arg = np.array([[e]])
+        g = probe(arg, ids)[0, 0] - desired - e
         self.probes += 1
         for _ in range(self.max_iter):
             if abs(g) <= self.tol or (e == 0.0 and g < 0.0):
-                self.jac[0, 0] = slope
+                self.jac[0, 0, 0] = slope
                 self.e_before, self.e = self.e, arg
-                return arg
+                return arg, np.zeros(1, dtype=bool)
             e_new = max(e - g / slope, 0.0)
-            arg = np.array([e_new])
-            g_new = probe(arg)[0] - desired - e_new
+            arg = np.array([[e_new]])
+            g_new = probe(arg, ids)[0, 0] - desired - e_new
             self.probes += 1
             if e_new != e and (g_new - g) / (e_new - e) < 0.0:
                 slope = (g_new - g) / (e_new - e)
             e, g = e_new, g_new
-        raise RuntimeError(f"controller did not converge: rate error residual {abs(g):.3g} cm/h")
+        return arg, np.ones(1, dtype=bool)

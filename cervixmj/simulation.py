@@ -46,6 +46,8 @@ class Induction:
         self.balloon = m.body("balloon").id if model == "full" and p.traction_mode == "balloon" else -1
         if self.balloon >= 0:
             self.balloon_qpos = int(m.jnt_qposadr[m.joint("balloon").id])
+            sensor = m.sensor("balloon_contacts")
+            self.contact_data = slice(int(sensor.adr[0]), int(sensor.adr[0] + sensor.dim[0]))
             self.traction_ids = np.array([m.actuator("traction").id])
             self.traction_share = 1.0  # the catheter pulls the whole balloon
         else:
@@ -63,6 +65,7 @@ class Induction:
         self.data.ctrl[self.traction_ids] = self.traction_share * total
 
     def set_springs(self, e: np.ndarray) -> None:
+        """Springs from the law's e (one per controlled arm, or one shared by all)."""
         self.model.jnt_stiffness[self.jnt_r1] = self.g1 * e
         self.model.jnt_stiffness[self.jnt_p1] = self.g2 * e
 
@@ -77,27 +80,32 @@ class Induction:
     def save(self) -> None:
         mujoco.mj_getState(self.model, self.data, self._saved, self._spec)
 
-    def probe(self, e: np.ndarray) -> np.ndarray:
-        """Restore the saved state, step once with springs from ``e``, return the rates."""
+    def probe(self, e: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
+        """Restore the saved state, step once with springs from ``e`` (1 x n, the law's
+        batch of one), return the rates (1 x n)."""
         mujoco.mj_setState(self.model, self.data, self._saved, self._spec)
-        self.set_springs(e)
+        self.set_springs(e[0])
         mujoco.mj_step(self.model, self.data)
-        return self.radius_rates_cm_per_h()
+        return self.radius_rates_cm_per_h()[None, :]
 
     def balloon_z_m(self) -> float:
         return self.data.qpos[self.balloon_qpos + 2]
 
-    def balloon_state(self) -> tuple[float, float, float, float, float]:
-        """Balloon centre (x, y, z in m) after the step; total contact force (N) and deepest
-        penetration (m) of the contacts the step was solved with."""
-        d = self.data
-        x, y, z = d.qpos[self.balloon_qpos: self.balloon_qpos + 3]
-        total, depth = 0.0, 0.0
-        for i in range(d.ncon):
-            mujoco.mj_contactForce(self.model, d, i, self._force)
-            total += self._force[0]
-            depth = max(depth, -d.contact.dist[i])
-        return x, y, z, total, depth
+    def balloon_state(self) -> np.ndarray:
+        """Balloon centre (x, y, z in m) after the step; total normal contact force (N) and
+        deepest penetration (m) of the contacts the step was solved with."""
+        return balloon_state(self.data.qpos[self.balloon_qpos: self.balloon_qpos + 3],
+                             self.data.sensordata[self.contact_data])
+
+
+def balloon_state(xyz: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+    """(x, y, z, force, depth) from the balloon's position and its contact sensor's slots;
+    rows of a batch work too (leading axes are kept)."""
+    slots = contacts.reshape(*contacts.shape[:-1], -1, 5)
+    found = slots[..., 0] > 0
+    force = np.where(found, slots[..., 1], 0.0).sum(axis=-1)
+    depth = np.maximum(np.where(found, -slots[..., 4], 0.0).max(axis=-1), 0.0)
+    return np.concatenate([xyz, force[..., None], depth[..., None]], axis=-1)
 
 
 class _Log:
@@ -152,8 +160,11 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
         sim.set_inputs(t_next)
         sim.save()
         desired = control.desired_radius_rate_cm_per_h(p, t_next)
-        e = law.solve(sim.probe, desired)
-        record(t_next, desired, e)
+        e, failed = law.solve(sim.probe, desired)
+        if failed[0]:
+            raise RuntimeError(f"controller did not converge at t = {t_next:.0f} s "
+                               f"(timestep_s = {h:g}); use a smaller timestep")
+        record(t_next, desired, e[0])
         if progress is not None and n % 500 == 0:
             progress(t_next)
         opening = d.qpos[sim.dof_p1].sum() / n_arms

@@ -240,6 +240,16 @@
     <joint name="r2_follows_r1_3" joint1="R2_3" joint2="R1_3" polycoef="0 -1 0 0 0"/>
   </equality>
 
+  <sensor>
+    <!--
+      The balloon's contacts (walls and uterine segment, at most 8), nearest first: found,
+      force (normal first, contact frame), dist. The summary's contact force and penetration
+      come from here, so that batched runs read them from sensordata like single ones.
+    -->
+    <contact name="balloon_contacts" geom1="balloon" num="8" data="found force dist"
+             reduce="mindist"/>
+  </sensor>
+
   <actuator>
     <!--
       The catheter's traction on the balloon: 0.5 kg x 9.81 = 4.905 N (main text), along the

@@ -60,7 +60,7 @@ def test_loop_gain_matches_physics_notes():
         law.solve(sim.probe, control.desired_radius_rate_cm_per_h(p, t))
     theta = sim.data.qpos[sim.arms[0].r1]
     predicted = p.pin_gain * 3.6e5 * p.wall_thickness_m * theta * np.sin(theta) / p.pin_damping
-    measured = -(law.jac[0, 0] + 1.0)  # secant slope of g(e) = r(e) - r_d - e
+    measured = -(law.jac[0, 0, 0] + 1.0)  # secant slope of g(e) = r(e) - r_d - e
     assert measured == pytest.approx(predicted, rel=0.05)
     assert measured > 1000  # why the explicit loop cannot work
 
@@ -75,6 +75,7 @@ def test_residual_within_tolerance():
         sim.set_inputs(t)
         sim.save()
         desired = control.desired_radius_rate_cm_per_h(p, t)
-        e = law.solve(sim.probe, desired)
-        g = sim.radius_rates_cm_per_h()[0] - desired - e[0]
-        assert abs(g) <= law.tol or (e[0] == 0.0 and g < 0.0)
+        e, failed = law.solve(sim.probe, desired)
+        g = sim.radius_rates_cm_per_h()[0] - desired - e[0, 0]
+        assert not failed.any()
+        assert abs(g) <= law.tol or (e[0, 0] == 0.0 and g < 0.0)
