@@ -24,6 +24,16 @@ def _add_param_args(p: argparse.ArgumentParser) -> None:
                    help="override one parameter (repeatable); see `cervixmj params`")
 
 
+def _add_cluster_args(p: argparse.ArgumentParser) -> None:
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run the chunks on this Dask scheduler (tcp://host:8786)")
+    where.add_argument("--dask-local", type=int, metavar="N",
+                       help="start a local Dask cluster of N worker processes")
+    p.add_argument("--chunk-size", type=int, default=32, metavar="K",
+                   help="inductions per batch and per Dask task (default 32)")
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="cervixmj", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -59,6 +69,16 @@ def _parser() -> argparse.ArgumentParser:
     fmt.add_argument("--gif", action="store_true", help="write an animated GIF instead of MP4")
     fmt.add_argument("--frames", action="store_true", help="write numbered PNG frames into --out")
     _add_param_args(ren)
+
+    swp = sub.add_parser("sweep", help="many inductions from a grid or a sample (sweep TOML)")
+    swp.add_argument("--config", required=True, metavar="FILE", help="sweep file (README: Sweeps)")
+    swp.add_argument("--out", required=True, metavar="DIR")
+    _add_cluster_args(swp)
+
+    sa = sub.add_parser("sensitivity", help="Sobol' indices (SALib, Saltelli sampling)")
+    sa.add_argument("--config", required=True, metavar="FILE", help="sensitivity file (README)")
+    sa.add_argument("--out", required=True, metavar="DIR")
+    _add_cluster_args(sa)
 
     sub.add_parser("params", help="list every parameter, its default and allowed range")
     return ap
@@ -165,6 +185,50 @@ def _render(args: argparse.Namespace, p: params_mod.Params) -> None:
           f"{traj.summary['end_time_h']:.2f} h induction -> {out}")
 
 
+def _sweep_progress(label: str) -> tqdm:
+    return tqdm(desc=label, unit="induction", leave=False, smoothing=0.1)
+
+
+def _cluster_kwargs(args: argparse.Namespace) -> dict:
+    if args.chunk_size < 1:
+        raise ParameterError(f"--chunk-size {args.chunk_size}: must be at least 1")
+    if args.dask_local is not None and not 1 <= args.dask_local <= 256:
+        raise ParameterError(f"--dask-local {args.dask_local}: must be in [1, 256]")
+    return {"scheduler": args.scheduler, "dask_local": args.dask_local,
+            "chunk_size": args.chunk_size}
+
+
+def _sweep(args: argparse.Namespace) -> None:
+    from cervixmj import sweep
+
+    cfg = params_mod.read_toml(args.config)
+    kwargs = _cluster_kwargs(args)
+    with _sweep_progress("sweep") as bar:
+        def update(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        table = sweep.run(cfg, args.out, progress=update, **kwargs)
+    ok = sum(s == "ok" for s in table.column("status").to_pylist())
+    print(f"{table.num_rows} inductions ({ok} ok, {table.num_rows - ok} failed) -> "
+          f"{Path(args.out) / 'results.parquet'} and results.csv")
+
+
+def _sensitivity(args: argparse.Namespace) -> None:
+    from cervixmj import sensitivity
+
+    cfg = params_mod.read_toml(args.config)
+    kwargs = _cluster_kwargs(args)
+    with _sweep_progress("sensitivity") as bar:
+        def update(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        md = sensitivity.run(cfg, args.out, progress=update, **kwargs)
+    print(md)
+    print(f"indices, bar chart and the underlying sweep in {Path(args.out)}/")
+
+
 def _params() -> None:
     for name, default, allowed, doc in params_mod.describe():
         print(f"{name:32s} {default!s:>10}  {allowed:18s} {doc}")
@@ -178,6 +242,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.command == "balloons":
             _balloons(args, params_mod.read_toml(args.config) if args.config else {})
+            return 0
+        if args.command == "sweep":
+            _sweep(args)
+            return 0
+        if args.command == "sensitivity":
+            _sensitivity(args)
             return 0
         model = getattr(args, "model", "quarter")
         p = params_mod.load(args.config, args.assign, base=params_mod.defaults(model))

@@ -86,3 +86,24 @@ def balloon_figure(curves, path: str | Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def sensitivity_figure(bars, path: str | Path) -> Path:
+    """S1 and ST with 95 % confidence intervals, one panel per output."""
+    n = max(len(bars), 1)
+    fig, axes = plt.subplots(1, n, figsize=(4.8 * n, 3.8), constrained_layout=True, squeeze=False)
+    for ax, (output, (names, si)) in zip(axes[0], bars.items()):
+        x = np.arange(len(names))
+        ax.bar(x - 0.2, si["S1"], 0.4, yerr=si["S1_conf"], label="first order S1", capsize=3)
+        ax.bar(x + 0.2, si["ST"], 0.4, yerr=si["ST_conf"], label="total ST", capsize=3)
+        ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
+        ax.set(title=output, ylim=(min(0.0, float(np.min(si["S1"]))) - 0.05, 1.1))
+        ax.grid(alpha=0.3, axis="y")
+    axes[0, 0].set_ylabel("Sobol' index")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("Global sensitivity (Sobol', Saltelli sampling, SALib)")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

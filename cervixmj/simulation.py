@@ -109,14 +109,16 @@ def balloon_state(xyz: np.ndarray, contacts: np.ndarray) -> np.ndarray:
 
 
 class _Log:
-    """Preallocated per-step record with named column blocks."""
+    """Preallocated per-step record with named column blocks. ``rows`` may be a view into a
+    batch's shared array (cervixmj.batch fills all inductions' row n at once)."""
 
-    def __init__(self, n_rows: int, widths: dict[str, int]):
+    def __init__(self, n_rows: int, widths: dict[str, int], rows: np.ndarray | None = None):
         self.slices, start = {}, 0
         for name, width in widths.items():
             self.slices[name] = slice(start, start + width)
             start += width
-        self.rows = np.zeros((n_rows, start))
+        self.width = start
+        self.rows = np.zeros((n_rows, start)) if rows is None else rows
         self.n = 0
 
     def add(self, **values) -> None:
@@ -127,6 +129,23 @@ class _Log:
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.rows[: self.n, self.slices[name]]
+
+
+def log_widths(sim) -> dict[str, int]:
+    """Column blocks of the per-step record (``sim``: an Induction or a batch member)."""
+    widths = {"t": 1, "qpos": sim.model.nq, "rate": sim.n_arms, "desired": 1, "e": sim.n_arms}
+    if sim.balloon >= 0:
+        widths["balloon"] = 5
+    return widths
+
+
+def new_log(sim, n_rows: int, rows: np.ndarray | None = None) -> _Log:
+    return _Log(n_rows, log_widths(sim), rows)
+
+
+def end_levels(p: Params) -> tuple[float, float]:
+    """(mean qpos[P1] at full dilation, balloon z at expulsion) in metres."""
+    return p.full_dilation_cm / 200.0 - p.initial_opening_m, -p.cervix_length_cm / 100.0
 
 
 def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
@@ -140,12 +159,8 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
     law = control.ImplicitLaw(sim.n_law)
     h = p.timestep_s
     n_max = int(np.ceil(p.max_time_h * 3600.0 / h - 1e-9))
-    widths = {"t": 1, "qpos": sim.model.nq, "rate": n_arms, "desired": 1, "e": n_arms}
-    if sim.balloon >= 0:
-        widths["balloon"] = 5
-    log = _Log(n_max + 1, widths)
-    stop_p1 = p.full_dilation_cm / 200.0 - p.initial_opening_m  # on the mean qpos[P1]
-    expelled_z = -p.cervix_length_cm / 100.0
+    log = new_log(sim, n_max + 1)
+    stop_p1, expelled_z = end_levels(p)
 
     def record(t: float, desired: float, e: np.ndarray) -> None:
         log.add(t=t, qpos=d.qpos, rate=sim.arm_rates_cm_per_h(), desired=desired, e=e)
@@ -173,9 +188,7 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
         if sim.balloon >= 0:
             depth = log["balloon"][-1, 4]
             if depth > TUNNEL_DEPTH_M:
-                raise RuntimeError(
-                    f"balloon went {100 * depth:.2f} cm into the cervix wall at t = {t_next:.0f} s: "
-                    f"the contact did not hold at timestep_s = {h:g}; use a smaller timestep")
+                raise RuntimeError(tunnel_message(depth, t_next, h))
             if sim.balloon_z_m() < expelled_z:
                 end_reason = "expelled"
                 break
@@ -183,6 +196,19 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
             end_reason = "full_dilation"
             break
     wall = time.perf_counter() - tic
+    return finish(sim, log, scenario, end_reason, wall, law.probes / max(log.n - 1, 1))
+
+
+def tunnel_message(depth_m: float, t_s: float, h: float) -> str:
+    return (f"balloon went {100 * depth_m:.2f} cm into the cervix wall at t = {t_s:.0f} s: "
+            f"the contact did not hold at timestep_s = {h:g}; use a smaller timestep")
+
+
+def finish(sim, log: _Log, scenario: str, end_reason: str, wall_s: float,
+           probes_per_step: float) -> Trajectory:
+    """From one induction's per-step log to its Trajectory (columns, summary, qpos)."""
+    p, model = sim.p, sim.model_name
+    stop_p1, expelled_z = end_levels(p)
     t_log = log["t"][:, 0]
     end_s = float(t_log[-1])
     if end_reason == "full_dilation":
@@ -197,9 +223,9 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
     e_all = log["e"][held]
     summary = summarize(columns, model=model, scenario=scenario, params=p, end_time_s=end_s,
                         end_reason=end_reason, max_k1=sim.g1 * e_all.max(),
-                        max_k2=sim.g2 * e_all.max(), wall_time_s=wall, solver="mujoco")
+                        max_k2=sim.g2 * e_all.max(), wall_time_s=wall_s, solver="mujoco")
     summary["max_closure_error_cm"] = float(columns["closure_error_cm"].max())
-    summary["controller_probes_per_step"] = law.probes / max(log.n - 1, 1)
+    summary["controller_probes_per_step"] = probes_per_step
     if model == "full":
         summary.update(_full_summary(sim, log, held, columns, end_reason, end_s))
     return Trajectory(columns, summary, qpos=_sample_qpos(sim.model, log, t))

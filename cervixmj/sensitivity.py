@@ -1,0 +1,102 @@
+"""Global sensitivity analysis: Sobol' indices (SALib) of what an induction produces.
+
+The file names the model, base parameters, ``[ranges]`` (parameter = [low, high]), the
+base sample size ``n`` (a power of two), a ``seed``, and the ``outputs`` to analyse (summary
+scalars; default: expulsion time, dilation at expulsion, peak K1). Saltelli's scheme
+(``SALib.sample.sobol``) needs n (D + 2) inductions for D parameters (n (2D + 2) with
+``second_order = true``); they run as a sweep in ``DIR/sweep/`` (batched, resumable, on Dask
+if asked). First-order (S1) and total (ST) indices with 95 % confidence intervals go to
+``DIR/indices.csv`` and ``.md`` and a bar chart ``DIR/indices.png``. An output with missing
+values (e.g. no expulsion in part of the space) is reported with how many, and no indices.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from SALib.analyze import sobol as sobol_analyze
+from SALib.sample import sobol as sobol_sample
+
+from cervixmj import figures
+from cervixmj import params as params_mod
+from cervixmj.control import SCENARIOS
+from cervixmj.outputs import write_table
+from cervixmj.params import ParameterError
+from cervixmj.sweep import CHUNK_SIZE, Sweep, run_sweep
+
+DEFAULT_OUTPUTS = ("expulsion_time_h", "dilation_at_expulsion_cm", "max_k1_Nm_per_rad")
+
+
+def problem_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, dict, dict]:
+    """(model, scenario, base, SALib problem, options) from a sensitivity file."""
+    unknown = set(cfg) - {"model", "scenario", "base", "ranges", "n", "seed", "outputs",
+                          "second_order"}
+    if unknown:
+        raise ParameterError(f"sensitivity file key {sorted(unknown)[0]!r} is not known")
+    model, scenario = cfg.get("model", "full"), cfg.get("scenario", "pin")
+    if model not in ("quarter", "full"):
+        raise ParameterError(f"model = {model!r}: must be 'quarter' or 'full'")
+    if scenario not in SCENARIOS:
+        raise ParameterError(f"scenario = {scenario!r}: must be one of {', '.join(SCENARIOS)}")
+    base = dict(cfg.get("base", {}))
+    params_mod.load(base, base=params_mod.defaults(model))
+    ranges = dict(cfg.get("ranges", {}))
+    if len(ranges) < 2:
+        raise ParameterError("[ranges] must name at least two parameters = [low, high]")
+    for name, r in ranges.items():
+        params_mod._coerce(name, 0.0)
+        if (not isinstance(r, list) or len(r) != 2 or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in r) or not r[0] < r[1]):
+            raise ParameterError(f"[ranges] {name} = {r!r}: must be [low, high] with low < high")
+    n = cfg.get("n", 64)
+    if not isinstance(n, int) or isinstance(n, bool) or n < 2 or n & (n - 1):
+        raise ParameterError(f"n = {n!r}: must be a power of two, at least 2 (Sobol' sequence)")
+    seed = cfg.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        raise ParameterError(f"seed = {seed!r}: must be an integer")
+    outputs = cfg.get("outputs", list(DEFAULT_OUTPUTS))
+    if not isinstance(outputs, list) or not outputs or not all(isinstance(o, str) for o in outputs):
+        raise ParameterError("outputs: must be a list of summary.json names")
+    second = cfg.get("second_order", False)
+    if not isinstance(second, bool):
+        raise ParameterError(f"second_order = {second!r}: must be true or false")
+    problem = {"num_vars": len(ranges), "names": list(ranges),
+               "bounds": [[float(a), float(b)] for a, b in ranges.values()]}
+    return model, scenario, base, problem, {"n": n, "seed": seed, "outputs": outputs,
+                                            "second_order": second}
+
+
+def run(cfg: Mapping[str, Any], out_dir: str | Path, *, chunk_size: int = CHUNK_SIZE,
+        **kwargs: Any) -> str:
+    """Sample, run the inductions as a sweep, analyse; returns the Markdown table."""
+    model, scenario, base, problem, opt = problem_from_config(cfg)
+    x = sobol_sample.sample(problem, opt["n"], calc_second_order=opt["second_order"],
+                            seed=opt["seed"])
+    points = [{name: float(v) for name, v in zip(problem["names"], row)} for row in x]
+    out = Path(out_dir)
+    table = run_sweep(Sweep(model, scenario, base, points, out / "sweep", chunk_size), **kwargs)
+    by_index = {r["induction"]: r for r in table.to_pylist()}
+    rows, bars = [], {}
+    for output in opt["outputs"]:
+        values = np.array([np.nan if by_index[i].get(output) is None else by_index[i][output]
+                           for i in range(len(points))], dtype=float)
+        missing = int(np.isnan(values).sum())
+        if missing:
+            for name in problem["names"]:
+                rows.append({"output": output, "parameter": name, "S1": float("nan"),
+                             "S1_conf": float("nan"), "ST": float("nan"), "ST_conf": float("nan"),
+                             "note": f"{missing} of {len(values)} inductions have no value"})
+            continue
+        si = sobol_analyze.analyze(problem, values, calc_second_order=opt["second_order"],
+                                   seed=opt["seed"])
+        for k, name in enumerate(problem["names"]):
+            rows.append({"output": output, "parameter": name, "S1": float(si["S1"][k]),
+                         "S1_conf": float(si["S1_conf"][k]), "ST": float(si["ST"][k]),
+                         "ST_conf": float(si["ST_conf"][k]), "note": ""})
+        bars[output] = (problem["names"], si)
+    md = write_table(rows, out / "indices.csv", out / "indices.md")
+    figures.sensitivity_figure(bars, out / "indices.png")
+    return md

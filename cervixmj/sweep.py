@@ -1,0 +1,249 @@
+"""Parameter sweeps: thousands of inductions, batched here or spread over a Dask cluster.
+
+The sweep file names the model, the base parameters and either a ``[grid]`` (lists; their
+Cartesian product) or a ``[sample]`` (n points in ``[sample.ranges]``, Latin hypercube or
+Sobol', reproducible by seed). Points are cut into chunks; each chunk runs as one batch
+(cervixmj.batch) and is written to ``DIR/chunks/`` as soon as it is done, so an interrupted
+sweep re-run with the same ``--out`` computes only the missing chunks. The merged table is
+``DIR/results.parquet`` and ``DIR/results.csv``: one row per induction with the varied
+parameters, every scalar of summary.json, and ``status`` (``ok`` or the error).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from cervixmj import params as params_mod
+from cervixmj.control import SCENARIOS
+from cervixmj.outputs import _atomic_write
+from cervixmj.params import ParameterError, Params
+
+CHUNK_SIZE = 32
+SAMPLERS = ("lhs", "sobol")
+
+
+def _number_list(name: str, values: Any) -> list:
+    if not isinstance(values, list) or not values:
+        raise ParameterError(f"[grid] {name}: must be a non-empty list")
+    return values
+
+
+def points_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, list[dict[str, Any]]]:
+    """(model, scenario, base parameters, varied parameters per point) from a sweep file."""
+    unknown = set(cfg) - {"model", "scenario", "base", "grid", "sample"}
+    if unknown:
+        raise ParameterError(f"sweep file key {sorted(unknown)[0]!r}: expected model, scenario, "
+                             "base, grid or sample")
+    model = cfg.get("model", "quarter")
+    if model not in ("quarter", "full"):
+        raise ParameterError(f"sweep model = {model!r}: must be 'quarter' or 'full'")
+    scenario = cfg.get("scenario", "pin")
+    if scenario not in SCENARIOS:
+        raise ParameterError(f"sweep scenario = {scenario!r}: must be one of {', '.join(SCENARIOS)}")
+    base = dict(cfg.get("base", {}))
+    params_mod.load(base, base=params_mod.defaults(model))  # the base itself must be valid
+    if ("grid" in cfg) == ("sample" in cfg):
+        raise ParameterError("sweep file needs exactly one of [grid] or [sample]")
+    if "grid" in cfg:
+        grid = {k: _number_list(k, v) for k, v in cfg["grid"].items()}
+        for name in grid:
+            params_mod._coerce(name, grid[name][0])  # unknown names fail here, not per row
+        points = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())]
+    else:
+        points = _sample_points(cfg["sample"])
+    return model, scenario, base, points
+
+
+def _sample_points(sample: Mapping[str, Any]) -> list[dict[str, Any]]:
+    from scipy.stats import qmc
+
+    unknown = set(sample) - {"n", "seed", "method", "ranges"}
+    if unknown:
+        raise ParameterError(f"[sample] key {sorted(unknown)[0]!r}: expected n, seed, method, ranges")
+    n, seed, method = sample.get("n"), sample.get("seed", 0), sample.get("method", "lhs")
+    if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= 1_000_000:
+        raise ParameterError(f"[sample] n = {n!r}: must be an integer in [1, 1000000]")
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        raise ParameterError(f"[sample] seed = {seed!r}: must be an integer")
+    if method not in SAMPLERS:
+        raise ParameterError(f"[sample] method = {method!r}: must be one of {', '.join(SAMPLERS)}")
+    ranges = dict(sample.get("ranges", {}))
+    if not ranges:
+        raise ParameterError("[sample.ranges] must name at least one parameter = [low, high]")
+    for name, r in ranges.items():
+        params_mod._coerce(name, 0.0)
+        if (not isinstance(r, list) or len(r) != 2
+                or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in r)
+                or not r[0] < r[1]):
+            raise ParameterError(f"[sample.ranges] {name} = {r!r}: must be [low, high] with low < high")
+    d = len(ranges)
+    sampler = qmc.LatinHypercube(d=d, seed=seed) if method == "lhs" else qmc.Sobol(d=d, seed=seed)
+    unit = sampler.random(n)
+    lows = np.array([r[0] for r in ranges.values()], dtype=float)
+    highs = np.array([r[1] for r in ranges.values()], dtype=float)
+    values = qmc.scale(unit, lows, highs)
+    return [{name: float(v) for name, v in zip(ranges, row)} for row in values]
+
+
+def _plan_id(model: str, scenario: str, base: dict, points: list[dict]) -> str:
+    text = json.dumps({"model": model, "scenario": scenario, "base": base, "points": points},
+                      sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def result_row(index: int, varied: dict[str, Any], outcome: Any) -> dict[str, Any]:
+    """One table row: the point's index and varied parameters, the summary scalars, status."""
+    row: dict[str, Any] = {"induction": index, **varied}
+    if isinstance(outcome, Exception):
+        row["status"] = f"{type(outcome).__name__}: {outcome}"
+        return row
+    row["status"] = "ok"
+    for key, value in outcome.summary.items():
+        if key != "params" and (value is None or isinstance(value, int | float | str | bool)):
+            row[key] = value
+    return row
+
+
+def run_chunk(model: str, scenario: str, base: dict, indexed_points: list[tuple[int, dict]],
+              nthread: int = 0) -> list[dict[str, Any]]:
+    """Run one chunk as one batch; invalid parameter sets become error rows, not exceptions.
+
+    Module-level and picklable, so a Dask worker can run it as a task."""
+    from cervixmj.batch import simulate_many
+
+    rows: dict[int, dict] = {}
+    valid: list[tuple[int, dict, Params]] = []
+    for index, varied in indexed_points:
+        try:
+            valid.append((index, varied, params_mod.load(base, overrides=varied,
+                                                         base=params_mod.defaults(model))))
+        except ParameterError as exc:
+            rows[index] = result_row(index, varied, exc)
+    outcomes = simulate_many([p for _, _, p in valid], scenario, model, nthread=nthread) if valid else []
+    for (index, varied, _), outcome in zip(valid, outcomes):
+        rows[index] = result_row(index, varied, outcome)
+    return [rows[i] for i, _ in indexed_points]
+
+
+def _table(rows: Sequence[dict[str, Any]]) -> pa.Table:
+    """Rows to an Arrow table with one type per column (numbers as float64, None as null)."""
+    names = list(dict.fromkeys(k for r in rows for k in r))
+    columns = {}
+    for name in names:
+        values = [r.get(name) for r in rows]
+        kinds = {type(v) for v in values if v is not None}
+        if kinds <= {int, float} and kinds and name != "induction":
+            columns[name] = pa.array([None if v is None else float(v) for v in values], pa.float64())
+        elif kinds <= {bool}:
+            columns[name] = pa.array(values, pa.bool_())
+        elif name == "induction":
+            columns[name] = pa.array(values, pa.int64())
+        else:
+            columns[name] = pa.array([None if v is None else str(v) for v in values], pa.string())
+    return pa.table(columns)
+
+
+def _write_table(table: pa.Table, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    if path.suffix == ".parquet":
+        pq.write_table(table, tmp)
+    else:
+        pacsv.write_csv(table, tmp)
+    tmp.replace(path)
+
+
+class Sweep:
+    """A planned sweep in a folder: which chunks exist, which are left, the merged table."""
+
+    def __init__(self, model: str, scenario: str, base: dict, points: list[dict[str, Any]],
+                 out_dir: str | Path, chunk_size: int = CHUNK_SIZE):
+        self.model, self.scenario, self.base, self.points = model, scenario, base, points
+        self.out = Path(out_dir)
+        self.chunk_size = chunk_size
+        self.plan_id = _plan_id(self.model, self.scenario, self.base, self.points)
+        indexed = list(enumerate(self.points))
+        self.chunks = [indexed[i:i + chunk_size] for i in range(0, len(indexed), chunk_size)]
+
+    def chunk_path(self, k: int) -> Path:
+        return self.out / "chunks" / f"chunk_{k:05d}.parquet"
+
+    def prepare(self) -> list[int]:
+        """Create or check the folder; the chunks still to run."""
+        plan = self.out / "plan.json"
+        if plan.exists():
+            old = json.loads(plan.read_text())
+            if old.get("plan_id") != self.plan_id or old.get("chunk_size") != self.chunk_size:
+                raise ParameterError(f"{self.out} holds a different sweep (plan {old.get('plan_id')}); "
+                                     "use another --out or delete it")
+        else:
+            _atomic_write(plan, json.dumps({"plan_id": self.plan_id, "chunk_size": self.chunk_size,
+                                            "model": self.model, "scenario": self.scenario,
+                                            "base": self.base, "n_inductions": len(self.points)},
+                                           indent=2) + "\n")
+        (self.out / "chunks").mkdir(parents=True, exist_ok=True)
+        return [k for k in range(len(self.chunks)) if not self.chunk_path(k).exists()]
+
+    def save_chunk(self, k: int, rows: list[dict[str, Any]]) -> None:
+        _write_table(_table(rows), self.chunk_path(k))
+
+    def merge(self) -> pa.Table:
+        rows = []
+        for k in range(len(self.chunks)):
+            rows += pq.read_table(self.chunk_path(k)).to_pylist()
+        table = _table(rows)
+        _write_table(table, self.out / "results.parquet")
+        _write_table(table, self.out / "results.csv")
+        return table
+
+
+def run(cfg: Mapping[str, Any], out_dir: str | Path, *, chunk_size: int = CHUNK_SIZE,
+        **kwargs: Any) -> pa.Table:
+    """Run (or finish) the sweep of a sweep file; see :func:`run_sweep`."""
+    return run_sweep(Sweep(*points_from_config(cfg), out_dir, chunk_size), **kwargs)
+
+
+def run_sweep(sweep: Sweep, *, scheduler: str | None = None, dask_local: int | None = None,
+              progress: Callable[[int, int], None] | None = None) -> pa.Table:
+    """Run the chunks not yet done; returns the merged table. ``progress(done, total)``
+    counts inductions. With ``scheduler`` (an address) or ``dask_local`` (workers of a local
+    cluster) the chunks are Dask tasks; otherwise they run here, one batch at a time."""
+    todo = sweep.prepare()
+    total = len(sweep.points)
+    done = total - sum(len(sweep.chunks[k]) for k in todo)
+    if progress:
+        progress(done, total)
+    args = (sweep.model, sweep.scenario, sweep.base)
+    if scheduler is None and dask_local is None:
+        for k in todo:
+            sweep.save_chunk(k, run_chunk(*args, sweep.chunks[k]))
+            done += len(sweep.chunks[k])
+            if progress:
+                progress(done, total)
+        return sweep.merge()
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1, processes=True,
+                           dashboard_address=None) if dask_local else None
+    try:
+        with Client(cluster if cluster is not None else scheduler) as client:
+            futures = {client.submit(run_chunk, *args, sweep.chunks[k], 1, pure=False): k for k in todo}
+            for future in as_completed(futures):
+                k = futures[future]
+                sweep.save_chunk(k, future.result())
+                done += len(sweep.chunks[k])
+                if progress:
+                    progress(done, total)
+    finally:
+        if cluster is not None:
+            cluster.close()
+    return sweep.merge()
