@@ -23,8 +23,15 @@ from mujoco import batch as mjbatch
 from cervixmj import control
 from cervixmj.model import Arm, arm_suffixes, build
 from cervixmj.params import Params
-from cervixmj.simulation import (TUNNEL_DEPTH_M, balloon_state, end_levels, finish, log_widths,
-                                 new_log, tunnel_message)
+from cervixmj.simulation import (
+    TUNNEL_DEPTH_M,
+    balloon_state,
+    end_levels,
+    finish,
+    log_widths,
+    new_log,
+    tunnel_message,
+)
 from cervixmj.trajectory import Trajectory
 
 
@@ -134,9 +141,9 @@ def simulate_many(params: Sequence[Params], scenario: str = "pin", model: str = 
         groups.setdefault(structure_key(p, model), []).append(i)
     finished = 0
     for idx in groups.values():
-        def report(k: int) -> None:
+        def report(k: int, offset: int = finished) -> None:
             if progress:
-                progress(finished + k)
+                progress(offset + k)
 
         for i, result in zip(idx, _run_batch([params[i] for i in idx], scenario, model, nthread, report)):
             out[i] = result
