@@ -158,7 +158,8 @@ def _write_table(table: pa.Table, path: Path) -> None:
     if path.suffix == ".parquet":
         pq.write_table(table, tmp)
     else:
-        pacsv.write_csv(table, tmp)
+        # Header unquoted (names are plain identifiers), values quoted only where needed.
+        pacsv.write_csv(table, tmp, pacsv.WriteOptions(quoting_header="none"))
     tmp.replace(path)
 
 
