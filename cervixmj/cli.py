@@ -30,8 +30,8 @@ def _add_cluster_args(p: argparse.ArgumentParser) -> None:
                        help="run the chunks on this Dask scheduler (tcp://host:8786)")
     where.add_argument("--dask-local", type=int, metavar="N",
                        help="start a local Dask cluster of N worker processes")
-    p.add_argument("--chunk-size", type=int, default=32, metavar="K",
-                   help="inductions per batch and per Dask task (default 32)")
+    p.add_argument("--chunk-size", type=int, default=64, metavar="K",
+                   help="inductions per batch and per Dask task (default 64)")
 
 
 def _parser() -> argparse.ArgumentParser:

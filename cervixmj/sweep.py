@@ -28,7 +28,7 @@ from cervixmj.control import SCENARIOS
 from cervixmj.outputs import _atomic_write
 from cervixmj.params import ParameterError, Params
 
-CHUNK_SIZE = 32
+CHUNK_SIZE = 64
 SAMPLERS = ("lhs", "sobol")
 
 
