@@ -62,7 +62,7 @@ def run_all(base: Params, geometries: Sequence[Mapping[str, Any]], traction_kg: 
     rows, curves = [], []
     for geometry, kg, p in cases:
         name = f"{label(geometry)}, {kg:g} kg"
-        if progress:
+        if progress is not None:
             progress(name)
         traj = simulate(p, scenario, "full")
         write_run(traj, out / name.replace(" ", "_").replace(",", "").replace(":", "-"))

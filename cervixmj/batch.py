@@ -142,7 +142,7 @@ def simulate_many(params: Sequence[Params], scenario: str = "pin", model: str = 
     finished = 0
     for idx in groups.values():
         def report(k: int, offset: int = finished) -> None:
-            if progress:
+            if progress is not None:
                 progress(offset + k)
 
         for i, result in zip(idx, _run_batch([params[i] for i in idx], scenario, model, nthread, report)):

@@ -173,20 +173,20 @@ def _render(args: argparse.Namespace, p: params_mod.Params) -> None:
     with _progress_hours(p.max_time_h, f"simulate {args.model}") as bar:
         traj = simulate(p, args.scenario, args.model,
                         progress=lambda t: bar.update(round(t / 3600.0 - bar.n, 3)))
-    with tqdm(desc="render", unit="frame", leave=False) as bar:
-        def update(done: int, total: int) -> None:
-            bar.total = total
-            bar.update(done - bar.n)
-
+    with _CountBar(desc="render", unit="frame", leave=False) as bar:
         frames = render.render_frames(traj, p, args.model, seconds=args.seconds, fps=args.fps,
-                                      size=size, camera_name=args.camera, progress=update)
+                                      size=size, camera_name=args.camera, progress=bar)
     out = render.write(frames, args.out, fmt, args.fps)
     print(f"{len(frames)} frames {size[0]}x{size[1]} ({args.camera}) of a "
           f"{traj.summary['end_time_h']:.2f} h induction -> {out}")
 
 
-def _sweep_progress(label: str) -> tqdm:
-    return tqdm(desc=label, unit="induction", leave=False, smoothing=0.1)
+class _CountBar(tqdm):
+    """A progress bar driven by ``(done, total)`` callbacks, as sweeps and renders report."""
+
+    def __call__(self, done: int, total: int) -> None:
+        self.total = total
+        self.update(done - self.n)
 
 
 def _cluster_kwargs(args: argparse.Namespace) -> dict:
@@ -203,12 +203,8 @@ def _sweep(args: argparse.Namespace) -> None:
 
     cfg = params_mod.read_toml(args.config)
     kwargs = _cluster_kwargs(args)
-    with _sweep_progress("sweep") as bar:
-        def update(done: int, total: int) -> None:
-            bar.total = total
-            bar.update(done - bar.n)
-
-        table = sweep.run(cfg, args.out, progress=update, **kwargs)
+    with _CountBar(desc="sweep", unit="induction", leave=False, smoothing=0.1) as bar:
+        table = sweep.run(cfg, args.out, progress=bar, **kwargs)
     ok = sum(s == "ok" for s in table.column("status").to_pylist())
     print(f"{table.num_rows} inductions ({ok} ok, {table.num_rows - ok} failed) -> "
           f"{Path(args.out) / 'results.parquet'} and results.csv")
@@ -219,12 +215,8 @@ def _sensitivity(args: argparse.Namespace) -> None:
 
     cfg = params_mod.read_toml(args.config)
     kwargs = _cluster_kwargs(args)
-    with _sweep_progress("sensitivity") as bar:
-        def update(done: int, total: int) -> None:
-            bar.total = total
-            bar.update(done - bar.n)
-
-        md = sensitivity.run(cfg, args.out, progress=update, **kwargs)
+    with _CountBar(desc="sensitivity", unit="induction", leave=False, smoothing=0.1) as bar:
+        md = sensitivity.run(cfg, args.out, progress=bar, **kwargs)
     print(md)
     print(f"indices, bar chart and the underlying sweep in {Path(args.out)}/")
 

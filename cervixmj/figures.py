@@ -17,6 +17,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 PAPER_FIGURE = {"pin": 4, "slide": 5, "both": 6}
+
+
+def _save(fig, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 TITLES = {"pin": "pin-joint spring only", "slide": "sliding-joint spring only",
           "both": "pin-joint and sliding-joint springs"}
 
@@ -54,11 +62,7 @@ def scenario_figure(scenario: str, engine: Mapping[str, np.ndarray],
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(f"Quarter model, {TITLES[scenario]} (cf. Smith 2013 Fig. {PAPER_FIGURE[scenario]})")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def balloon_figure(curves, path: str | Path) -> Path:
@@ -81,11 +85,7 @@ def balloon_figure(curves, path: str | Path) -> Path:
     axes[0, 0].set_ylabel("dilation [cm]")
     axes[0, -1].legend(fontsize=8, title="dot: expelled")
     fig.suptitle("Full cervix: dilation under each balloon until expulsion or full dilation")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def sensitivity_figure(bars, path: str | Path) -> Path:
@@ -102,8 +102,4 @@ def sensitivity_figure(bars, path: str | Path) -> Path:
     axes[0, 0].set_ylabel("Sobol' index")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle("Global sensitivity (Sobol', Saltelli sampling, SALib)")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)

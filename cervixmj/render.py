@@ -267,7 +267,7 @@ def render_frames(traj: Trajectory, p: Params, model: str, *, seconds: float = 3
             background = ~image.any(axis=2)
             image[background] = backdrop[background]
             frames[n] = overlay.draw(image, overlay_lines(traj, t), t / times[-1])
-            if progress:
+            if progress is not None:
                 progress(n + 1, len(times))
     return frames
 

@@ -43,7 +43,7 @@ def reproduce(p: Params, out_dir: str | Path,
     out = Path(out_dir)
     runs = {}
     for scenario in SCENARIOS:
-        if progress:
+        if progress is not None:
             progress(scenario)
         engine = simulate(p, scenario)
         ref = reference.solve(p, scenario)

@@ -221,14 +221,14 @@ def run_sweep(sweep: Sweep, *, scheduler: str | None = None, dask_local: int | N
     todo = sweep.prepare()
     total = len(sweep.points)
     done = total - sum(len(sweep.chunks[k]) for k in todo)
-    if progress:
+    if progress is not None:
         progress(done, total)
     args = (sweep.model, sweep.scenario, sweep.base)
     if scheduler is None and dask_local is None:
         for k in todo:
             sweep.save_chunk(k, run_chunk(*args, sweep.chunks[k]))
             done += len(sweep.chunks[k])
-            if progress:
+            if progress is not None:
                 progress(done, total)
         return sweep.merge()
     from dask.distributed import Client, LocalCluster, as_completed
@@ -242,7 +242,7 @@ def run_sweep(sweep: Sweep, *, scheduler: str | None = None, dask_local: int | N
                 k = futures[future]
                 sweep.save_chunk(k, future.result())
                 done += len(sweep.chunks[k])
-                if progress:
+                if progress is not None:
                     progress(done, total)
     finally:
         if cluster is not None:
