@@ -16,15 +16,15 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 
-import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
 from cervixmj import control
-from cervixmj.model import Arm, arm_suffixes, build
+from cervixmj.model import build
 from cervixmj.params import Params
 from cervixmj.simulation import (
     TUNNEL_DEPTH_M,
+    Layout,
     balloon_state,
     end_levels,
     finish,
@@ -33,23 +33,6 @@ from cervixmj.simulation import (
     tunnel_message,
 )
 from cervixmj.trajectory import Trajectory
-
-
-class Member:
-    """One induction of a batch: what the shared post-processing (simulation.finish) reads."""
-
-    def __init__(self, p: Params, scenario: str, model_name: str, model: mujoco.MjModel):
-        self.p, self.model_name, self.model = p, model_name, model
-        self.g1, self.g2 = control.gains(p, scenario)
-        suffixes = arm_suffixes() if model_name == "full" else [""]
-        arms = [Arm.find(model, s) for s in suffixes]
-        self.n_arms = len(arms)
-        self.qadr = np.array([[a.r1, a.p1, a.p2, a.r2] for a in arms])
-        self.dof_p1 = np.array([a.p1 for a in arms])
-        self.jnt_r1 = np.array([a.jnt_r1 for a in arms])
-        self.jnt_p1 = np.array([a.jnt_p1 for a in arms])
-        has_balloon = model_name == "full" and p.traction_mode == "balloon"
-        self.balloon = model.body("balloon").id if has_balloon else -1
 
 
 def structure_key(p: Params, model: str) -> tuple:
@@ -67,27 +50,20 @@ class BatchInduction:
         self.params = list(params)
         self.nsim = len(self.params)
         self.models = [build(p, model) for p in self.params]
-        self.members = [Member(p, scenario, model, m) for p, m in zip(self.params, self.models)]
+        self.members = [Layout(p, scenario, model, m) for p, m in zip(self.params, self.models)]
         first = self.members[0]
-        self.n_arms = first.n_arms
-        self.shared = model == "full" and self.params[0].controller == "shared"
-        self.n_law = 1 if self.shared or self.n_arms == 1 else self.n_arms
+        self.n_arms, self.shared, self.n_law = first.n_arms, first.shared, first.n_law
         self.batch = mjbatch.Batch(self.models[0], self.nsim, nthread=nthread)
         self.batch.set_models(self.models)
         self.batch.reset()
         self.qpos, self.qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
         self.ctrl = self.batch.bind("ctrl")
         self.ctrl[:] = 0.0
-        m0 = self.models[0]
+        # One structure: the first induction's addresses hold for all of them.
+        self.traction_ids, self.share = first.traction_ids, first.traction_share
         if first.balloon >= 0:
-            self.traction_ids, self.share = np.array([m0.actuator("traction").id]), 1.0
-            sensor = m0.sensor("balloon_contacts")
-            self.contacts = slice(int(sensor.adr[0]), int(sensor.adr[0] + sensor.dim[0]))
-            self.balloon_qpos = int(m0.jnt_qposadr[m0.joint("balloon").id])
+            self.contacts, self.balloon_qpos = first.contact_data, first.balloon_qpos
             self.sensordata = self.batch.bind("sensordata")
-        else:
-            names = ["traction"] if model == "quarter" else [f"tip_traction{s}" for s in arm_suffixes()]
-            self.traction_ids, self.share = np.array([m0.actuator(n).id for n in names]), 0.25
         self.gains = np.array([[mb.g1, mb.g2] for mb in self.members])
         self.traction_N = np.array([p.traction_total_N for p in self.params])
         self.traction_ramp_s = np.array([p.traction_ramp_s for p in self.params])

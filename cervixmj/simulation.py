@@ -25,40 +25,50 @@ MODELS = ("quarter", "full")
 TUNNEL_DEPTH_M = 0.0025
 
 
-class Induction:
-    """A compiled model, its controlled joints, and the inputs the controller drives."""
+class Layout:
+    """Where one induction's controlled joints, traction and balloon sit in its compiled
+    model, and its gains: what the loop, the batch and the post-processing (finish) read."""
 
-    def __init__(self, p: Params, scenario: str, model: str = "quarter"):
-        if model not in MODELS:
-            raise ValueError(f"model {model!r}: must be one of {', '.join(MODELS)}")
-        self.p, self.model_name = p, model
+    def __init__(self, p: Params, scenario: str, model_name: str, model: mujoco.MjModel):
+        if model_name not in MODELS:
+            raise ValueError(f"model {model_name!r}: must be one of {', '.join(MODELS)}")
+        self.p, self.model_name, self.model = p, model_name, model
         self.g1, self.g2 = control.gains(p, scenario)
-        self.model = build(p, model)
-        self.data = mujoco.MjData(self.model)
-        m = self.model
-        self.arms = [Arm.find(m, s) for s in ([""] if model == "quarter" else arm_suffixes())]
-        self.n_arms = len(self.arms)
-        self.jnt_r1 = np.array([a.jnt_r1 for a in self.arms])
-        self.jnt_p1 = np.array([a.jnt_p1 for a in self.arms])
-        self.dof_p1 = np.array([a.p1 for a in self.arms])
+        m = model
+        suffixes = [""] if model_name == "quarter" else arm_suffixes()
+        arms = [Arm.find(m, s) for s in suffixes]
+        self.n_arms = len(arms)
+        self.jnt_r1 = np.array([a.jnt_r1 for a in arms])
+        self.jnt_p1 = np.array([a.jnt_p1 for a in arms])
+        self.dof_p1 = np.array([a.p1 for a in arms])
         # qpos addresses per arm: R1, P1, P2, R2 (all hinge/slide: qpos = dof address)
-        self.qadr = np.array([[a.r1, a.p1, a.p2, a.r2] for a in self.arms])
-        self.balloon = m.body("balloon").id if model == "full" and p.traction_mode == "balloon" else -1
-        if self.balloon >= 0:
+        self.qadr = np.array([[a.r1, a.p1, a.p2, a.r2] for a in arms])
+        has_balloon = model_name == "full" and p.traction_mode == "balloon"
+        self.balloon = m.body("balloon").id if has_balloon else -1
+        if has_balloon:
             self.balloon_qpos = int(m.jnt_qposadr[m.joint("balloon").id])
             sensor = m.sensor("balloon_contacts")
             self.contact_data = slice(int(sensor.adr[0]), int(sensor.adr[0] + sensor.dim[0]))
             self.traction_ids = np.array([m.actuator("traction").id])
             self.traction_share = 1.0  # the catheter pulls the whole balloon
         else:
-            names = ["traction"] if model == "quarter" else [f"tip_traction{s}" for s in arm_suffixes()]
+            names = ["traction"] if model_name == "quarter" else [f"tip_traction{s}" for s in suffixes]
             self.traction_ids = np.array([m.actuator(n).id for n in names])
             self.traction_share = 0.25  # each arm carries a quarter
-        self.shared = model == "full" and p.controller == "shared"
+        self.shared = model_name == "full" and p.controller == "shared"
         self.n_law = 1 if self.shared or self.n_arms == 1 else self.n_arms
+
+
+class Induction(Layout):
+    """One induction: its compiled model and data, the inputs the controller drives."""
+
+    def __init__(self, p: Params, scenario: str, model: str = "quarter"):
+        if model not in MODELS:
+            raise ValueError(f"model {model!r}: must be one of {', '.join(MODELS)}")
+        super().__init__(p, scenario, model, build(p, model))
+        self.data = mujoco.MjData(self.model)
         self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        self._saved = np.empty(mujoco.mj_stateSize(m, self._spec))
-        self._force = np.zeros(6)
+        self._saved = np.empty(mujoco.mj_stateSize(self.model, self._spec))
 
     def set_inputs(self, t_s: float) -> None:
         total = self.p.traction_total_N * control.ramp(t_s, self.p.traction_ramp_s)

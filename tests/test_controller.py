@@ -58,7 +58,7 @@ def test_loop_gain_matches_physics_notes():
         sim.set_inputs(t)
         sim.save()
         law.solve(sim.probe, control.desired_radius_rate_cm_per_h(p, t))
-    theta = sim.data.qpos[sim.arms[0].r1]
+    theta = sim.data.qpos[sim.qadr[0, 0]]
     predicted = p.pin_gain * 3.6e5 * p.wall_thickness_m * theta * np.sin(theta) / p.pin_damping
     measured = -(law.jac[0, 0, 0] + 1.0)  # secant slope of g(e) = r(e) - r_d - e
     assert measured == pytest.approx(predicted, rel=0.05)
