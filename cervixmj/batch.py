@@ -23,14 +23,14 @@ from cervixmj import control
 from cervixmj.model import build
 from cervixmj.params import Params
 from cervixmj.simulation import (
-    TUNNEL_DEPTH_M,
     Layout,
     balloon_state,
     end_levels,
+    end_state,
     finish,
     log_widths,
     new_log,
-    tunnel_message,
+    no_convergence,
 )
 from cervixmj.trajectory import Trajectory
 
@@ -188,17 +188,14 @@ def _run_batch(params: list[Params], scenario: str, model: str, nthread: int,
         opening = sim.qpos[:, members[0].dof_p1].mean(axis=1)
         for i in np.nonzero(ids)[0]:
             if failed[i]:
-                stop(i, RuntimeError(f"controller did not converge at t = {t_next[i]:.0f} s "
-                                     f"(timestep_s = {h[i]:g}); use a smaller timestep"))
-            elif not np.isfinite(opening[i]):
-                stop(i, RuntimeError(f"simulation diverged at t = {t_next[i]:.0f} s"))
-            elif balloon is not None and balloon[i, 4] > TUNNEL_DEPTH_M:
-                stop(i, RuntimeError(tunnel_message(balloon[i, 4], t_next[i], h[i])))
-            elif balloon is not None and balloon[i, 2] < expelled_z[i]:
-                end_reason[i] = "expelled"
-                stop(i)
-            elif opening[i] >= stop_p1[i]:
-                end_reason[i] = "full_dilation"
+                stop(i, no_convergence(t_next[i], h[i]))
+                continue
+            state = end_state(opening[i], None if balloon is None else balloon[i], t_next[i], h[i],
+                              stop_p1[i], expelled_z[i])
+            if isinstance(state, Exception):
+                stop(i, state)
+            elif state is not None:
+                end_reason[i] = state
                 stop(i)
             elif n >= n_max[i]:
                 stop(i)

@@ -24,6 +24,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from cervixmj.model import arm_suffixes, full_spec, quarter_spec
 from cervixmj.params import Params
+from cervixmj.simulation import interpolate_qpos
 from cervixmj.trajectory import Trajectory
 
 CAMERAS = ("oblique", "side", "below", "cutaway")
@@ -68,18 +69,6 @@ def frame_times(end_time_s: float, seconds: float, fps: int) -> np.ndarray:
     """Induction time of each frame: the whole run compressed into the video."""
     n = max(int(round(seconds * fps)), 1)
     return np.linspace(0.0, end_time_s, n)
-
-
-def _qpos_at(traj: Trajectory, t: float, model: mujoco.MjModel) -> np.ndarray:
-    times = traj["time_s"]
-    i = int(np.clip(np.searchsorted(times, t) - 1, 0, len(times) - 2))
-    w = 0.0 if times[i + 1] == times[i] else (t - times[i]) / (times[i + 1] - times[i])
-    q = (1.0 - w) * traj.qpos[i] + w * traj.qpos[i + 1]
-    for j in range(model.njnt):
-        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
-            a = model.jnt_qposadr[j] + 3
-            q[a:a + 4] /= np.linalg.norm(q[a:a + 4])
-    return q
 
 
 def surface_points(p: Params, theta: Sequence[float]) -> np.ndarray:
@@ -257,7 +246,7 @@ def render_frames(traj: Trajectory, p: Params, model: str, *, seconds: float = 3
     frames = np.empty((len(times), height, width, 3), dtype=np.uint8)
     with renderer:
         for n, t in enumerate(times):
-            d.qpos[:] = _qpos_at(traj, t, m)
+            d.qpos[:] = interpolate_qpos(m, traj["time_s"], traj.qpos, t)
             mujoco.mj_kinematics(m, d)
             renderer.update_scene(d, cam, opt)
             add_tissue(renderer.scene, p, d.qpos[r1], camera_name == "cutaway", cam.azimuth)

@@ -98,9 +98,6 @@ class Induction(Layout):
         mujoco.mj_step(self.model, self.data)
         return self.radius_rates_cm_per_h()[None, :]
 
-    def balloon_z_m(self) -> float:
-        return self.data.qpos[self.balloon_qpos + 2]
-
     def balloon_state(self) -> np.ndarray:
         """Balloon centre (x, y, z in m) after the step; total normal contact force (N) and
         deepest penetration (m) of the contacts the step was solved with."""
@@ -187,31 +184,42 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
         desired = control.desired_radius_rate_cm_per_h(p, t_next)
         e, failed = law.solve(sim.probe, desired)
         if failed[0]:
-            raise RuntimeError(f"controller did not converge at t = {t_next:.0f} s "
-                               f"(timestep_s = {h:g}); use a smaller timestep")
+            raise no_convergence(t_next, h)
         record(t_next, desired, e[0])
         if progress is not None and n % 500 == 0:
             progress(t_next)
-        opening = d.qpos[sim.dof_p1].sum() / n_arms
-        if not np.isfinite(opening):
-            raise RuntimeError(f"simulation diverged at t = {t_next:.0f} s")
-        if sim.balloon >= 0:
-            depth = log["balloon"][-1, 4]
-            if depth > TUNNEL_DEPTH_M:
-                raise RuntimeError(tunnel_message(depth, t_next, h))
-            if sim.balloon_z_m() < expelled_z:
-                end_reason = "expelled"
-                break
-        if opening >= stop_p1:
-            end_reason = "full_dilation"
+        state = end_state(d.qpos[sim.dof_p1].sum() / n_arms,
+                          log["balloon"][-1] if sim.balloon >= 0 else None,
+                          t_next, h, stop_p1, expelled_z)
+        if isinstance(state, Exception):
+            raise state
+        if state is not None:
+            end_reason = state
             break
     wall = time.perf_counter() - tic
     return finish(sim, log, scenario, end_reason, wall, law.probes / max(log.n - 1, 1))
 
 
-def tunnel_message(depth_m: float, t_s: float, h: float) -> str:
-    return (f"balloon went {100 * depth_m:.2f} cm into the cervix wall at t = {t_s:.0f} s: "
-            f"the contact did not hold at timestep_s = {h:g}; use a smaller timestep")
+def no_convergence(t_s: float, h: float) -> RuntimeError:
+    return RuntimeError(f"controller did not converge at t = {t_s:.0f} s (timestep_s = {h:g}); "
+                        "use a smaller timestep")
+
+
+def end_state(opening_m: float, balloon: np.ndarray | None, t_s: float, h: float,
+              stop_p1: float, expelled_z: float) -> str | RuntimeError | None:
+    """After a step: "expelled", "full_dilation", the error of a failed run, or None (go on).
+
+    ``opening_m`` is the arms' mean qpos[P1]; ``balloon`` the (x, y, z, force, depth) row."""
+    if not np.isfinite(opening_m):
+        return RuntimeError(f"simulation diverged at t = {t_s:.0f} s")
+    if balloon is not None:
+        if balloon[4] > TUNNEL_DEPTH_M:
+            return RuntimeError(
+                f"balloon went {100 * balloon[4]:.2f} cm into the cervix wall at t = {t_s:.0f} s: "
+                f"the contact did not hold at timestep_s = {h:g}; use a smaller timestep")
+        if balloon[2] < expelled_z:
+            return "expelled"
+    return "full_dilation" if opening_m >= stop_p1 else None
 
 
 def finish(sim, log: _Log, scenario: str, end_reason: str, wall_s: float,
@@ -238,18 +246,19 @@ def finish(sim, log: _Log, scenario: str, end_reason: str, wall_s: float,
     summary["controller_probes_per_step"] = probes_per_step
     if model == "full":
         summary.update(_full_summary(sim, log, held, columns, end_reason, end_s))
-    return Trajectory(columns, summary, qpos=_sample_qpos(sim.model, log, t))
+    qpos = interpolate_qpos(sim.model, t_log, log["qpos"], t)
+    return Trajectory(columns, summary, qpos=qpos)
 
 
-def _sample_qpos(model: mujoco.MjModel, log: _Log, t: np.ndarray) -> np.ndarray:
-    """Joint positions on the output grid, for rendering and recording: linear in time,
-    quaternions renormalised (the balloon turns little between samples)."""
-    t_log, qpos = log["t"][:, 0], log["qpos"]
-    out = np.stack([np.interp(t, t_log, qpos[:, j]) for j in range(model.nq)], axis=1)
+def interpolate_qpos(model: mujoco.MjModel, times: np.ndarray, qpos: np.ndarray,
+                     t: np.ndarray) -> np.ndarray:
+    """Joint positions at times ``t`` from recorded ones: linear in time, free joints'
+    quaternions renormalised (the balloon turns little between records)."""
+    out = np.stack([np.interp(t, times, qpos[:, j]) for j in range(model.nq)], axis=-1)
     for j in range(model.njnt):
         if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
             a = model.jnt_qposadr[j] + 3
-            out[:, a:a + 4] /= np.linalg.norm(out[:, a:a + 4], axis=1, keepdims=True)
+            out[..., a:a + 4] /= np.linalg.norm(out[..., a:a + 4], axis=-1, keepdims=True)
     return out
 
 
