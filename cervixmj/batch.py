@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from types import SimpleNamespace
 
 import numpy as np
 from mujoco import batch as mjbatch
@@ -143,8 +144,10 @@ def _run_batch(params: list[Params], scenario: str, model: str, nthread: int,
     logs = [new_log(mb, n + 1, rows[i, : n + 1]) for i, (mb, n) in enumerate(zip(members, n_max))]
     cols = logs[0].slices
     stop_p1, expelled_z = np.array([end_levels(p) for p in params]).T
-    rate_target = np.array([p.target_dilation_rate_cm_per_h for p in params])
-    rate_ramp = np.array([p.rate_ramp_s for p in params])
+    # The law's set points, as arrays across inductions (control reads them like Params).
+    set_points = SimpleNamespace(
+        target_dilation_rate_cm_per_h=np.array([p.target_dilation_rate_cm_per_h for p in params]),
+        rate_ramp_s=np.array([p.rate_ramp_s for p in params]))
     results: list[Trajectory | Exception | None] = [None] * nsim
     end_reason = ["max_time"] * nsim
     running = np.ones(nsim, dtype=bool)
@@ -180,7 +183,7 @@ def _run_batch(params: list[Params], scenario: str, model: str, nthread: int,
         t_next = n * h
         sim.set_inputs(t_next, ids)
         sim.save(ids)
-        desired = 0.5 * rate_target * control.ramp(t_next, rate_ramp)  # radius rate, cm/h
+        desired = control.desired_radius_rate_cm_per_h(set_points, t_next)
         e, failed = law.solve(sim.probe, desired, ids)
         balloon = sim.balloon_states() if has_balloon else None
         record(n, t_next, desired, e, ids & ~failed, balloon)

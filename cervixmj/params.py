@@ -180,11 +180,16 @@ def _check(f: dataclasses.Field, value: Any) -> None:
         raise ParameterError(f"parameter {f.name} = {value!r}: must be {bounds.describe()}")
 
 
-def _coerce(name: str, value: Any) -> Any:
+def check_name(name: str) -> None:
+    """Raise ParameterError for a name that is not a parameter, suggesting close ones."""
     if name not in FIELDS:
         close = [n for n in FIELDS if n.split("_")[0] == name.split("_")[0]]
         hint = f" (did you mean {', '.join(close)}?)" if close else ""
         raise ParameterError(f"unknown parameter {name!r}{hint}; see `cervixmj params`")
+
+
+def _coerce(name: str, value: Any) -> Any:
+    check_name(name)
     if FIELDS[name].metadata["bounds"].choices:
         return value
     if isinstance(value, int) and not isinstance(value, bool):

@@ -25,7 +25,7 @@ from cervixmj import params as params_mod
 from cervixmj.control import SCENARIOS
 from cervixmj.outputs import write_table
 from cervixmj.params import ParameterError
-from cervixmj.sweep import CHUNK_SIZE, Sweep, run_sweep
+from cervixmj.sweep import CHUNK_SIZE, Sweep, parse_ranges, run_sweep
 
 DEFAULT_OUTPUTS = ("expulsion_time_h", "dilation_at_expulsion_cm", "max_k1_Nm_per_rad")
 
@@ -43,14 +43,7 @@ def problem_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, dict, d
         raise ParameterError(f"scenario = {scenario!r}: must be one of {', '.join(SCENARIOS)}")
     base = dict(cfg.get("base", {}))
     params_mod.load(base, base=params_mod.defaults(model))
-    ranges = dict(cfg.get("ranges", {}))
-    if len(ranges) < 2:
-        raise ParameterError("[ranges] must name at least two parameters = [low, high]")
-    for name, r in ranges.items():
-        params_mod._coerce(name, 0.0)
-        if (not isinstance(r, list) or len(r) != 2 or not all(
-                isinstance(v, int | float) and not isinstance(v, bool) for v in r) or not r[0] < r[1]):
-            raise ParameterError(f"[ranges] {name} = {r!r}: must be [low, high] with low < high")
+    ranges = parse_ranges(cfg.get("ranges", {}), "[ranges]", minimum=2)
     n = cfg.get("n", 64)
     if not isinstance(n, int) or isinstance(n, bool) or n < 2 or n & (n - 1):
         raise ParameterError(f"n = {n!r}: must be a power of two, at least 2 (Sobol' sequence)")
@@ -63,8 +56,7 @@ def problem_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, dict, d
     second = cfg.get("second_order", False)
     if not isinstance(second, bool):
         raise ParameterError(f"second_order = {second!r}: must be true or false")
-    problem = {"num_vars": len(ranges), "names": list(ranges),
-               "bounds": [[float(a), float(b)] for a, b in ranges.values()]}
+    problem = {"num_vars": len(ranges), "names": list(ranges), "bounds": list(ranges.values())}
     return model, scenario, base, problem, {"n": n, "seed": seed, "outputs": outputs,
                                             "second_order": second}
 

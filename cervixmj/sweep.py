@@ -57,7 +57,7 @@ def points_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, list[dic
     if "grid" in cfg:
         grid = {k: _number_list(k, v) for k, v in cfg["grid"].items()}
         for name in grid:
-            params_mod._coerce(name, grid[name][0])  # unknown names fail here, not per row
+            params_mod.check_name(name)  # unknown names fail the file; bad values fail a row
         points = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())]
     else:
         points = _sample_points(cfg["sample"])
@@ -77,15 +77,7 @@ def _sample_points(sample: Mapping[str, Any]) -> list[dict[str, Any]]:
         raise ParameterError(f"[sample] seed = {seed!r}: must be an integer")
     if method not in SAMPLERS:
         raise ParameterError(f"[sample] method = {method!r}: must be one of {', '.join(SAMPLERS)}")
-    ranges = dict(sample.get("ranges", {}))
-    if not ranges:
-        raise ParameterError("[sample.ranges] must name at least one parameter = [low, high]")
-    for name, r in ranges.items():
-        params_mod._coerce(name, 0.0)
-        if (not isinstance(r, list) or len(r) != 2
-                or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in r)
-                or not r[0] < r[1]):
-            raise ParameterError(f"[sample.ranges] {name} = {r!r}: must be [low, high] with low < high")
+    ranges = parse_ranges(sample.get("ranges", {}), "[sample.ranges]", minimum=1)
     d = len(ranges)
     sampler = qmc.LatinHypercube(d=d, seed=seed) if method == "lhs" else qmc.Sobol(d=d, seed=seed)
     unit = sampler.random(n)
@@ -93,6 +85,20 @@ def _sample_points(sample: Mapping[str, Any]) -> list[dict[str, Any]]:
     highs = np.array([r[1] for r in ranges.values()], dtype=float)
     values = qmc.scale(unit, lows, highs)
     return [{name: float(v) for name, v in zip(ranges, row)} for row in values]
+
+
+def parse_ranges(table: Mapping[str, Any], section: str, minimum: int) -> dict[str, list[float]]:
+    """``{parameter: [low, high]}`` with known names, numbers and low < high."""
+    ranges = dict(table)
+    if len(ranges) < minimum:
+        raise ParameterError(f"{section} must name at least {minimum} parameter(s) = [low, high]")
+    for name, r in ranges.items():
+        params_mod.check_name(name)
+        if (not isinstance(r, list) or len(r) != 2
+                or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in r)
+                or not r[0] < r[1]):
+            raise ParameterError(f"{section} {name} = {r!r}: must be [low, high] with low < high")
+    return {name: [float(r[0]), float(r[1])] for name, r in ranges.items()}
 
 
 def _plan_id(model: str, scenario: str, base: dict, points: list[dict]) -> str:
