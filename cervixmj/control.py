@@ -27,7 +27,8 @@ def ramp(t_s: float | np.ndarray, duration_s: float) -> float | np.ndarray:
 
 
 def desired_radius_rate_cm_per_h(p: Params, t_s: float | np.ndarray) -> float | np.ndarray:
-    """Half the desired diameter rate (endnote b), ramped in."""
+    """Half the desired diameter rate (endnote b), ramped in. ``p`` needs only
+    ``target_dilation_rate_cm_per_h`` and ``rate_ramp_s``: a batch passes them as arrays."""
     return 0.5 * p.target_dilation_rate_cm_per_h * ramp(t_s, p.rate_ramp_s)
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from cervixmj.trajectory import Trajectory
 
 
-def _atomic_write(path: Path, text: str) -> None:
+def atomic_write(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -59,8 +59,8 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
 def write_run(traj: Trajectory, out_dir: str | Path) -> Path:
     """``out_dir/trajectory.csv`` and ``out_dir/summary.json``."""
     out = Path(out_dir)
-    _atomic_write(out / "trajectory.csv", csv_text(traj.columns))
-    _atomic_write(out / "summary.json", json.dumps(_jsonable(traj.summary), indent=2) + "\n")
+    atomic_write(out / "trajectory.csv", csv_text(traj.columns))
+    atomic_write(out / "summary.json", json.dumps(_jsonable(traj.summary), indent=2) + "\n")
     return out
 
 
@@ -77,6 +77,6 @@ def write_table(rows: Sequence[dict[str, Any]], csv_path: Path, md_path: Path) -
     md_lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     md_lines += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]
     md = "\n".join(md_lines) + "\n"
-    _atomic_write(csv_path, "\n".join(csv_lines) + "\n")
-    _atomic_write(md_path, md)
+    atomic_write(csv_path, "\n".join(csv_lines) + "\n")
+    atomic_write(md_path, md)
     return md

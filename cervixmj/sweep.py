@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 
 from cervixmj import params as params_mod
 from cervixmj.control import SCENARIOS
-from cervixmj.outputs import _atomic_write
+from cervixmj.outputs import atomic_write
 from cervixmj.params import ParameterError, Params
 
 CHUNK_SIZE = 64
@@ -193,7 +193,7 @@ class Sweep:
                 raise ParameterError(f"{self.out} holds a different sweep (plan {old.get('plan_id')}); "
                                      "use another --out or delete it")
         else:
-            _atomic_write(plan, json.dumps({"plan_id": self.plan_id, "chunk_size": self.chunk_size,
+            atomic_write(plan, json.dumps({"plan_id": self.plan_id, "chunk_size": self.chunk_size,
                                             "model": self.model, "scenario": self.scenario,
                                             "base": self.base, "n_inductions": len(self.points)},
                                            indent=2) + "\n")
