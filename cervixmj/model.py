@@ -22,7 +22,6 @@ MODELS_DIR = _PACKAGE_MODELS if _PACKAGE_MODELS.is_dir() else _REPO_MODELS
 QUARTER_XML = MODELS_DIR / "cervix_quarter.xml"
 FULL_XML = MODELS_DIR / "cervix_full.xml"
 N_ARMS = 4
-CONTACT_SLOTS = 8  # the balloon_contacts sensor: (found, force x3, dist) per slot
 WALL_HALF_WIDTH = 1.1  # x l: each arm's contact plate reaches past its neighbours' edges
 UTERUS_INCLINE_DEG = 60.0  # lower uterine segment plates, from the horizontal
 # The balloon starts resting on the closed inner os, 10 um into it, so that its contacts

@@ -28,7 +28,6 @@ from cervixmj.simulation import interpolate_qpos
 from cervixmj.trajectory import Trajectory
 
 CAMERAS = ("oblique", "side", "below", "cutaway")
-FORMATS = ("mp4", "gif", "frames")
 TISSUE_RGBA = np.array([0.86, 0.52, 0.52, 1.0], dtype=np.float32)
 OPENING_RGBA = np.array([0.25, 0.05, 0.08, 1.0], dtype=np.float32)
 N_AZIMUTH, N_ALONG = 32, 4  # tissue surface resolution: 192 triangles, ~15 ms a frame

@@ -12,19 +12,6 @@ from typing import Any
 
 import numpy as np
 
-#: Quarter-model columns, in CSV order.
-COLUMNS = (
-    "time_s",
-    "dilation_cm",
-    "effacement_cm",
-    "dilation_rate_cm_per_h",
-    "desired_rate_cm_per_h",
-    "k1_Nm_per_rad",
-    "k2_N_per_m",
-    "traction_N",
-)
-
-
 @dataclasses.dataclass
 class Trajectory:
     columns: dict[str, np.ndarray]
@@ -34,10 +21,6 @@ class Trajectory:
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
-
-    @property
-    def time_h(self) -> np.ndarray:
-        return self.columns["time_s"] / 3600.0
 
 
 def plateau_rate_cm_per_h(time_s: np.ndarray, dilation_cm: np.ndarray,
