@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+
 @dataclasses.dataclass
 class Trajectory:
     columns: dict[str, np.ndarray]
