@@ -169,7 +169,8 @@ def _run_batch(params: list[Params], scenario: str, model: str, nthread: int,
     def stop(i: int, error: Exception | None = None) -> None:
         running[i] = False
         results[i] = error if error is not None else finish(
-            members[i], logs[i], scenario, end_reason[i], wall, sim.probes[i] / max(logs[i].n - 1, 1))
+            members[i], logs[i], scenario, end_reason[i], wall, sim.probes[i] / max(logs[i].n - 1, 1),
+            int(law.discontinuities[i]))
         progress(sum(r is not None for r in results))
 
     has_balloon = members[0].balloon >= 0

@@ -51,6 +51,12 @@ def spring_constants(g1: float, g2: float, rate_error_cm_per_h: float) -> tuple[
     return g1 * e, g2 * e
 
 
+def _shut(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Where a finite bracket [lo, hi] has closed to rounding."""
+    finite = np.isfinite(lo) & np.isfinite(hi)
+    return finite & (np.where(finite, hi - lo, np.inf) <= 1e-12 * (1.0 + np.abs(np.where(finite, hi, 0.0))))
+
+
 class ImplicitLaw:
     """Evaluates the law at the *end* of each step: e = max(r(e) - r_d, 0) with r(e) the rates
     the step produces when the springs are set from e; one e per controlled arm, for each of
@@ -73,7 +79,7 @@ class ImplicitLaw:
     that, so K is off by at most gain x tol (1e-6 cm/h: 2e-5 N m/rad for the pin gain).
     """
 
-    def __init__(self, n: int, nsim: int = 1, tol_cm_per_h: float = 1e-6, max_iter: int = 40,
+    def __init__(self, n: int, nsim: int = 1, tol_cm_per_h: float = 1e-6, max_iter: int = 100,
                  refresh_after: int = 4):
         self.n, self.nsim = n, nsim
         self.e = np.zeros((nsim, n))  # last solutions
@@ -84,6 +90,7 @@ class ImplicitLaw:
         self.max_iter = max_iter
         self.refresh_after = refresh_after
         self.probes = 0
+        self.discontinuities = np.zeros(nsim, dtype=int)  # steps accepted at a jump of g
 
     def _residual(self, probe, e: np.ndarray, ids: np.ndarray, desired) -> np.ndarray:
         self.probes += 1
@@ -100,18 +107,43 @@ class ImplicitLaw:
     def solve(self, probe, desired_cm_per_h, ids: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
         """(e, failed) for the inductions ``ids`` (default: all); on return the last probe of
-        each of them was made with its e. ``failed`` marks those that did not converge."""
+        each of them was made with its e. ``failed`` marks those that did not converge.
+
+        With one e per induction, g is decreasing in it, so every evaluation also brackets
+        the root: a step that would leave the bracket bisects it instead. When the mechanics
+        jump within the step (a contact starting or ending), g jumps across zero and has no
+        root; the bracket then closes on the jump, and the stiffer side (g < 0: the rate does
+        not exceed the law's) is taken and counted in ``discontinuities``. With several
+        coupled arms a per-arm bracket is not valid (each arm's root moves with the others'
+        springs), so those steps are plain Newton-Broyden.
+        """
         ids = np.ones(self.nsim, dtype=bool) if ids is None else ids.copy()
         desired = np.broadcast_to(np.asarray(desired_cm_per_h, dtype=float).reshape(-1, 1),
                                   (self.nsim, self.n)) if np.ndim(desired_cm_per_h) else desired_cm_per_h
         if self.nsim == 1 and self.n == 1:
             return self._solve_one(probe, float(np.asarray(desired).ravel()[0]))
+        lo = np.full((self.nsim, self.n), -np.inf)  # largest e seen with g > 0
+        hi = np.full((self.nsim, self.n), np.inf)  # smallest e seen with g < 0
+
+        def bracket(e: np.ndarray, g: np.ndarray, rows: np.ndarray) -> None:
+            if self.n > 1:
+                return
+            lo[rows] = np.where(g[rows] > 0.0, np.maximum(lo[rows], e[rows]), lo[rows])
+            hi[rows] = np.where(g[rows] < 0.0, np.minimum(hi[rows], e[rows]), hi[rows])
+            stale = lo > hi  # coupled arms moved the other components' roots: start afresh
+            lo[stale], hi[stale] = -np.inf, np.inf
+
         e = np.maximum(2.0 * self.e - self.e_before, 0.0)
         g = self._residual(probe, e, ids, desired)
+        bracket(e, g, ids)
         active = ids
         for it in range(self.max_iter):
             clamped = (e == 0.0) & (g < 0.0)
-            active = active & ~((np.abs(g) <= self.tol) | clamped).all(axis=1)
+            closed = _shut(lo, hi) & (e == hi)
+            ok = (np.abs(g) <= self.tol) | clamped | closed
+            finished = active & ok.all(axis=1)
+            self.discontinuities[finished & (closed & ~(np.abs(g) <= self.tol)).any(axis=1)] += 1
+            active = active & ~finished
             if not active.any():
                 break
             refresh = active & (~self.have_jac | bool(it and it % self.refresh_after == 0))
@@ -128,9 +160,15 @@ class ImplicitLaw:
             jac[fixed, np.nonzero(fixed)[1]] = 1.0
             rhs[fixed] = 0.0
             e_new = e.copy()
-            e_new[active] = np.maximum(e[active] + np.linalg.solve(jac, rhs[..., None])[..., 0], 0.0)
+            step = np.maximum(e[active] + np.linalg.solve(jac, rhs[..., None])[..., 0], 0.0)
+            a_lo, a_hi = lo[active], hi[active]
+            both = np.isfinite(a_lo) & np.isfinite(a_hi)
+            outside = both & ~((step > a_lo) & (step < a_hi))
+            step = np.where(outside, 0.5 * (np.where(both, a_lo, 0.0) + np.where(both, a_hi, 0.0)), step)
+            e_new[active] = np.where(_shut(a_lo, a_hi) & ~fixed, a_hi, step)
             g_new = g.copy()
             g_new[active] = self._residual(probe, e_new, active, desired)[active]
+            bracket(e_new, g_new, active)
             de, dg = (e_new - e)[active], (g_new - g)[active]
             dede = np.einsum("si,si->s", de, de)
             moved = dede > 1e-30
@@ -148,20 +186,32 @@ class ImplicitLaw:
 
     def _solve_one(self, probe, desired: float) -> tuple[np.ndarray, np.ndarray]:
         """The same iteration for a single arm of a single induction in plain floats: Broyden
-        in 1-D is the secant method, and without numpy's per-call overhead the quarter model
-        runs 25 % faster."""
+        in 1-D is the secant method, safeguarded by the same bracket; without numpy's
+        per-call overhead the quarter model runs 25 % faster."""
         ids = np.ones(1, dtype=bool)
         slope = self.jac[0, 0, 0]
+        lo, hi = -math.inf, math.inf
         e = max(2.0 * self.e[0, 0] - self.e_before[0, 0], 0.0)
         arg = np.array([[e]])
         g = probe(arg, ids)[0, 0] - desired - e
         self.probes += 1
         for _ in range(self.max_iter):
-            if abs(g) <= self.tol or (e == 0.0 and g < 0.0):
+            if g > 0.0:
+                lo = max(lo, e)
+            elif g < 0.0:
+                hi = min(hi, e)
+            closed = hi - lo <= 1e-12 * (1.0 + abs(hi)) and e == hi
+            if abs(g) <= self.tol or (e == 0.0 and g < 0.0) or closed:
+                self.discontinuities[0] += abs(g) > self.tol and closed
                 self.jac[0, 0, 0] = slope
                 self.e_before, self.e = self.e, arg
                 return arg, np.zeros(1, dtype=bool)
             e_new = max(e - g / slope, 0.0)
+            if math.isfinite(lo) and math.isfinite(hi):
+                if hi - lo <= 1e-12 * (1.0 + abs(hi)):
+                    e_new = hi
+                elif not lo < e_new < hi:
+                    e_new = 0.5 * (lo + hi)
             arg = np.array([[e_new]])
             g_new = probe(arg, ids)[0, 0] - desired - e_new
             self.probes += 1

@@ -197,7 +197,8 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
             end_reason = state
             break
     wall = time.perf_counter() - tic
-    return finish(sim, log, scenario, end_reason, wall, law.probes / max(log.n - 1, 1))
+    return finish(sim, log, scenario, end_reason, wall, law.probes / max(log.n - 1, 1),
+                  int(law.discontinuities[0]))
 
 
 def no_convergence(t_s: float, h: float) -> RuntimeError:
@@ -223,7 +224,7 @@ def end_state(opening_m: float, balloon: np.ndarray | None, t_s: float, h: float
 
 
 def finish(sim, log: _Log, scenario: str, end_reason: str, wall_s: float,
-           probes_per_step: float) -> Trajectory:
+           probes_per_step: float, discontinuities: int = 0) -> Trajectory:
     """From one induction's per-step log to its Trajectory (columns, summary, qpos)."""
     p, model = sim.p, sim.model_name
     stop_p1, expelled_z = end_levels(p)
@@ -244,6 +245,8 @@ def finish(sim, log: _Log, scenario: str, end_reason: str, wall_s: float,
                         max_k2=sim.g2 * e_all.max(), wall_time_s=wall_s, solver="mujoco")
     summary["max_closure_error_cm"] = float(columns["closure_error_cm"].max())
     summary["controller_probes_per_step"] = probes_per_step
+    # Steps where the law had no exact solution because the mechanics jumped (control.py).
+    summary["controller_discontinuities"] = discontinuities
     if model == "full":
         summary.update(_full_summary(sim, log, held, columns, end_reason, end_s))
     qpos = interpolate_qpos(sim.model, t_log, log["qpos"], t)

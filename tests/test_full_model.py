@@ -40,6 +40,7 @@ def test_xml_loads_alone_and_equals_the_built_default():
                   "actuator_gear", "geom_condim", "geom_solimp"):
         np.testing.assert_allclose(getattr(xml, field), getattr(built, field), rtol=1e-5,
                                    atol=1e-9, err_msg=field)
+    assert xml.opt.timestep == built.opt.timestep == 10.0
 
 
 def test_variants_are_built_from_parameters():
@@ -85,8 +86,9 @@ def test_centred_balloon_keeps_four_arms_symmetric(full_default):
 
 
 @pytest.mark.parametrize("controller", ["per_arm", "shared"])
-def test_off_axis_pull_opens_the_side_it_pulls_towards(controller):
-    traj = run(traction_angle_deg=20.0, controller=controller)
+@pytest.mark.parametrize("timestep_s", [10.0, 5.0])
+def test_off_axis_pull_opens_the_side_it_pulls_towards(controller, timestep_s):
+    traj = run(traction_angle_deg=20.0, controller=controller, timestep_s=timestep_s)
     sel = mid(traj)
     d = [traj[f"dilation_cm_arm{k}"][sel] for k in ARMS]
     assert (d[0] > d[2] + 0.1).all()  # arm 0 is on the +x side the catheter pulls towards
