@@ -79,3 +79,26 @@ def test_residual_within_tolerance():
         g = sim.radius_rates_cm_per_h()[0] - desired - e[0, 0]
         assert not failed.any()
         assert abs(g) <= law.tol or (e[0, 0] == 0.0 and g < 0.0)
+
+
+@pytest.mark.parametrize("nsim", [1, 3])
+def test_law_takes_the_stiff_side_of_a_jump_and_counts_it(nsim):
+    """A rate that jumps down at e = 0.5 (a contact event inside the step) has no root; the
+    law closes its bracket on the jump and keeps the side where the rate obeys the bound."""
+    law = control.ImplicitLaw(1, nsim=nsim)
+
+    def probe(e, ids):
+        return np.where(e < 0.5, 1.0, 0.0)
+
+    e, failed = law.solve(probe, 0.2)
+    assert not failed.any()
+    np.testing.assert_allclose(e, 0.5, rtol=1e-9)
+    assert (e >= 0.5).all()  # the stiff side: g < 0 there
+    assert (law.discontinuities == 1).all()
+
+
+def test_law_solves_a_smooth_root_without_counting_a_jump():
+    law = control.ImplicitLaw(1, nsim=2)
+    e, failed = law.solve(lambda e, ids: 1.0 - 3.0 * e, np.array([0.2, 0.4]))
+    np.testing.assert_allclose(e[:, 0], [0.2, 0.15], atol=1e-6)  # 1 - 3e - d - e = 0
+    assert not failed.any() and (law.discontinuities == 0).all()
