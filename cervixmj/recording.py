@@ -48,7 +48,9 @@ def _series(model: str) -> dict[str, list[str]]:
 
 
 def blueprint(model: str) -> rrb.Blueprint:
-    plots = [rrb.TimeSeriesView(name=folder.split("/", 1)[1], origin=folder)
+    whole_run = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                                                      end=rrb.TimeRangeBoundary.infinite()))
+    plots = [rrb.TimeSeriesView(name=folder.split("/", 1)[1], origin=folder, axis_x=whole_run)
              for folder in _series(model)]
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -61,6 +63,8 @@ def blueprint(model: str) -> rrb.Blueprint:
             rrb.Grid(*plots),
             column_shares=[3, 2],
         ),
+        # Open on the whole induction: the time cursor at its end, ready to scrub back.
+        rrb.TimePanel(timeline=TIMELINE, play_state="following", state="collapsed"),
         collapse_panels=True,
     )
 
