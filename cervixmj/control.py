@@ -125,8 +125,10 @@ class ImplicitLaw:
         lo = np.full((self.nsim, self.n), -np.inf)  # largest e seen with g > 0
         hi = np.full((self.nsim, self.n), np.inf)  # smallest e seen with g < 0
 
+        use_bracket = self.n == 1
+
         def bracket(e: np.ndarray, g: np.ndarray, rows: np.ndarray) -> None:
-            if self.n > 1:
+            if not use_bracket:
                 return
             lo[rows] = np.where(g[rows] > 0.0, np.maximum(lo[rows], e[rows]), lo[rows])
             hi[rows] = np.where(g[rows] < 0.0, np.minimum(hi[rows], e[rows]), hi[rows])
@@ -139,10 +141,13 @@ class ImplicitLaw:
         active = ids
         for it in range(self.max_iter):
             clamped = (e == 0.0) & (g < 0.0)
-            closed = _shut(lo, hi) & (e == hi)
-            ok = (np.abs(g) <= self.tol) | clamped | closed
-            finished = active & ok.all(axis=1)
-            self.discontinuities[finished & (closed & ~(np.abs(g) <= self.tol)).any(axis=1)] += 1
+            small = np.abs(g) <= self.tol
+            if use_bracket:
+                closed = _shut(lo, hi) & (e == hi)
+                finished = active & (small | clamped | closed).all(axis=1)
+                self.discontinuities[finished & (closed & ~small).any(axis=1)] += 1
+            else:
+                finished = active & (small | clamped).all(axis=1)
             active = active & ~finished
             if not active.any():
                 break
@@ -161,11 +166,13 @@ class ImplicitLaw:
             rhs[fixed] = 0.0
             e_new = e.copy()
             step = np.maximum(e[active] + np.linalg.solve(jac, rhs[..., None])[..., 0], 0.0)
-            a_lo, a_hi = lo[active], hi[active]
-            both = np.isfinite(a_lo) & np.isfinite(a_hi)
-            outside = both & ~((step > a_lo) & (step < a_hi))
-            step = np.where(outside, 0.5 * (np.where(both, a_lo, 0.0) + np.where(both, a_hi, 0.0)), step)
-            e_new[active] = np.where(_shut(a_lo, a_hi) & ~fixed, a_hi, step)
+            if use_bracket:  # keep the step inside the bracket; on a closed one, take its top
+                a_lo, a_hi = lo[active], hi[active]
+                both = np.isfinite(a_lo) & np.isfinite(a_hi)
+                outside = both & ~((step > a_lo) & (step < a_hi))
+                middle = 0.5 * (np.where(both, a_lo, 0.0) + np.where(both, a_hi, 0.0))
+                step = np.where(_shut(a_lo, a_hi) & ~fixed, a_hi, np.where(outside, middle, step))
+            e_new[active] = step
             g_new = g.copy()
             g_new[active] = self._residual(probe, e_new, active, desired)[active]
             bracket(e_new, g_new, active)
