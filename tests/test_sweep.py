@@ -180,3 +180,18 @@ gravity_m_per_s2 = [9.0, 10.0]
     assert "have no value" in got[("expulsion_time_h", "gravity_m_per_s2")][6]  # no balloon
     assert (out / "indices.png").read_bytes()[:4] == b"\x89PNG"
     assert pq.read_table(out / "sweep" / "results.parquet").num_rows == 8 * (2 + 2)
+
+
+def test_scheduler_address_runs_on_an_existing_cluster(tmp_path):
+    """--scheduler: the chunks go to a running Dask scheduler (here a local one, 2 workers)."""
+    from dask.distributed import LocalCluster
+
+    cfg = write(tmp_path / "sweep.toml", 'model = "quarter"\n[base]\nmax_time_h = 1.0\n'
+                '[grid]\npin_gain = [10.0, 20.0, 30.0]\n')
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        assert main(["sweep", "--config", str(cfg), "--out", str(tmp_path / "remote"),
+                     "--scheduler", cluster.scheduler_address, "--chunk-size", "1"]) == 0
+    rows = pq.read_table(tmp_path / "remote" / "results.parquet").to_pylist()
+    assert [r["status"] for r in rows] == ["ok"] * 3
+    assert [r["pin_gain"] for r in rows] == [10.0, 20.0, 30.0]
