@@ -63,8 +63,6 @@ class Induction(Layout):
     """One induction: its compiled model and data, the inputs the controller drives."""
 
     def __init__(self, p: Params, scenario: str, model: str = "quarter"):
-        if model not in MODELS:
-            raise ValueError(f"model {model!r}: must be one of {', '.join(MODELS)}")
         super().__init__(p, scenario, model, build(p, model))
         self.data = mujoco.MjData(self.model)
         self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -124,7 +122,6 @@ class _Log:
         for name, width in widths.items():
             self.slices[name] = slice(start, start + width)
             start += width
-        self.width = start
         self.rows = np.zeros((n_rows, start)) if rows is None else rows
         self.n = 0
 
@@ -235,7 +232,8 @@ def finish(sim, log: _Log, scenario: str, end_reason: str, wall_s: float,
     elif end_reason == "expelled":
         end_s = _crossing_time(t_log, -log["balloon"][:, 2], -expelled_z)
     t = sample_times(end_s, p.sample_interval_s)
-    columns = _columns(sim, log, t)
+    qpos = interpolate_qpos(sim.model, t_log, log["qpos"], t)
+    columns = _columns(sim, log, t, qpos)
     # Peaks while the balloon is held: the step in which it passes the os is an event
     # shorter than a step, whose forces depend on the step size (docs/full-model.md).
     held = slice(0, log.n - 1 if end_reason == "expelled" else log.n)
@@ -249,7 +247,6 @@ def finish(sim, log: _Log, scenario: str, end_reason: str, wall_s: float,
     summary["controller_discontinuities"] = discontinuities
     if model == "full":
         summary.update(_full_summary(sim, log, held, columns, end_reason, end_s))
-    qpos = interpolate_qpos(sim.model, t_log, log["qpos"], t)
     return Trajectory(columns, summary, qpos=qpos)
 
 
@@ -271,15 +268,16 @@ def _crossing_time(t: np.ndarray, x: np.ndarray, level: float) -> float:
     return float(t0 + (level - x0) / (x1 - x0) * (t1 - t0)) if x1 != x0 else float(t1)
 
 
-def _columns(sim: Induction, log: _Log, t: np.ndarray) -> dict[str, np.ndarray]:
-    """Output columns on the grid ``t``; per-arm columns for the full model."""
+def _columns(sim: Induction, log: _Log, t: np.ndarray, qpos: np.ndarray) -> dict[str, np.ndarray]:
+    """Output columns on the grid ``t`` (``qpos``: joint positions already sampled on it);
+    per-arm columns for the full model."""
     p, t_log = sim.p, log["t"][:, 0]
 
     def at(block: str) -> np.ndarray:
         values = log[block]
         return np.stack([np.interp(t, t_log, values[:, j]) for j in range(values.shape[1])], axis=1)
 
-    q = at("qpos")[:, sim.qadr]  # samples x arms x (R1, P1, P2, R2)
+    q = qpos[:, sim.qadr]  # samples x arms x (R1, P1, P2, R2)
     theta, p1, p2, theta2 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     e, rate = at("e"), at("rate")
     residual = kinematics.eq4_residual(theta, theta2, p.initial_opening_m + p1, p2,
