@@ -1,46 +1,112 @@
 """Wall time of inductions, simulation loop only, medians of several runs in one process.
 
     .venv/bin/python benchmarks/bench_induction.py [--repeats 7]
+    .venv/bin/python benchmarks/bench_induction.py --against REV [--rounds 3]
 
 1. Quarter model, 7 h: MuJoCo vs the scipy reference on the same parameters, and their ratio.
 2. Full model (four arms, 30 mL balloon, defaults) until the balloon is expelled (~6 h), and
    an 80 mL balloon that is never expelled (runs to full dilation, ~6.7 h).
 Absolute times drift on shared machines; ratios within one run are the numbers to compare.
+
+``--against REV`` measures a git revision (checked out in a temporary worktree) and this
+working tree in turns, ``--rounds`` times each, so both see the same machine; it prints
+each case's median loop time for both and their ratio (this tree / REV).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
 
-from cervixmj import reference, simulate
-from cervixmj.params import Params, defaults
+ROOT = Path(__file__).resolve().parent.parent
 
 
-def median_wall(fn, repeats: int) -> tuple[float, dict]:
-    runs = [fn() for _ in range(repeats)]
-    return statistics.median(r.summary["wall_time_s"] for r in runs), runs[-1].summary
+def cases() -> dict:
+    """name -> (callable giving a run) for every case; the same calls work on older trees."""
+    from cervixmj import reference, simulate
+    from cervixmj.params import defaults
+
+    q = defaults("quarter").replace(max_time_h=7.0)
+    out = {}
+    for scenario in ("pin", "slide", "both"):
+        out[f"quarter {scenario} MuJoCo"] = lambda s=scenario: simulate(q, s)
+        out[f"quarter {scenario} reference"] = lambda s=scenario: reference.solve(q, s)
+    for fill in (30.0, 80.0):
+        f = defaults("full").replace(balloon_fill_ml=fill)
+        out[f"full {fill:g} mL"] = lambda f=f: simulate(f, "pin", "full")
+    return out
+
+
+def measure(repeats: int) -> dict[str, dict]:
+    """Median loop wall time (s) and the last summary's end, per case."""
+    runs = cases()
+    next(iter(runs.values()))()  # warm-up: imports, first compile
+    out = {}
+    for name, fn in runs.items():
+        results = [fn() for _ in range(repeats)]
+        s = results[-1].summary
+        out[name] = {"wall_s": statistics.median(r.summary["wall_time_s"] for r in results),
+                     "end_time_h": s["end_time_h"], "end_reason": s["end_reason"]}
+    return out
+
+
+def print_table(m: dict[str, dict], repeats: int) -> None:
+    print(f"median of {repeats} runs, simulation loop only")
+    for scenario in ("pin", "slide", "both"):
+        e, r = m[f"quarter {scenario} MuJoCo"]["wall_s"], m[f"quarter {scenario} reference"]["wall_s"]
+        print(f"  quarter {scenario:5s} 7 h  MuJoCo {e * 1e3:7.1f} ms   scipy reference {r * 1e3:7.1f} ms"
+              f"   ratio {e / r:5.2f}")
+    for fill in ("30", "80"):
+        c = m[f"full {fill} mL"]
+        print(f"  full, {fill} mL sphere: {c['wall_s'] * 1e3:7.1f} ms for {c['end_time_h']:.2f} h "
+              f"simulated ({c['end_reason']})")
+
+
+def against(rev: str, rounds: int, repeats: int) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        tree = Path(tmp) / "rev"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), rev],
+                       check=True, capture_output=True)
+        try:
+            trees = {rev: tree, "this tree": ROOT}
+            got: dict[str, list[dict]] = {k: [] for k in trees}
+            for _ in range(rounds):
+                for label, path in trees.items():
+                    env = dict(os.environ, PYTHONPATH=str(path))
+                    proc = subprocess.run([sys.executable, __file__, "--json", "--repeats", str(repeats)],
+                                          env=env, cwd=path, check=True, capture_output=True, text=True)
+                    got[label].append(json.loads(proc.stdout.strip().splitlines()[-1]))
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
+                           check=True, capture_output=True)
+    print(f"simulation loop, median over {rounds} rounds x {repeats} runs, taken in turns")
+    print(f"| case | {rev} [ms] | this tree [ms] | ratio |")
+    print("|---|---|---|---|")
+    for name in got["this tree"][0]:
+        before = statistics.median(r[name]["wall_s"] for r in got[rev])
+        after = statistics.median(r[name]["wall_s"] for r in got["this tree"])
+        print(f"| {name} | {before * 1e3:.1f} | {after * 1e3:.1f} | {after / before:.2f} |")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--against", metavar="REV", help="also measure this git revision, in turns")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    n = args.repeats
-    p = Params(max_time_h=7.0)
-    simulate(p, "pin")  # warm-up: imports, first compile
-    print(f"quarter model, 7 h induction, timestep {p.timestep_s:g} s, median of {n}")
-    for scenario in ("pin", "slide", "both"):
-        engine, _ = median_wall(lambda s=scenario: simulate(p, s), n)
-        ref, _ = median_wall(lambda s=scenario: reference.solve(p, s), n)
-        print(f"  {scenario:5s}  MuJoCo {engine * 1e3:7.1f} ms   scipy reference {ref * 1e3:7.1f} ms"
-              f"   ratio {engine / ref:5.2f}")
-    print(f"full model (4 arms + balloon), timestep {defaults('full').timestep_s:g} s, median of {n}")
-    for fill in (30.0, 80.0):
-        q = defaults("full").replace(balloon_fill_ml=fill)
-        wall, s = median_wall(lambda q=q: simulate(q, "pin", "full"), n)
-        print(f"  {fill:g} mL sphere: {wall * 1e3:7.1f} ms for {s['end_time_h']:.2f} h simulated "
-              f"({s['end_reason']})")
+    if args.against:
+        against(args.against, args.rounds, args.repeats)
+    elif args.json:
+        print(json.dumps(measure(args.repeats)))
+    else:
+        print_table(measure(args.repeats), args.repeats)
 
 
 if __name__ == "__main__":

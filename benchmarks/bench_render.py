@@ -24,7 +24,7 @@ def one_video(size: tuple[int, int], out: Path) -> tuple[float, float, float]:
     t0 = time.perf_counter()
     traj = simulate(p, "pin", "full")
     t1 = time.perf_counter()
-    frames = render.render_frames(traj, p, "full", seconds=30, fps=30, size=size)
+    frames = render.render_frames(traj, seconds=30, fps=30, size=size)
     t2 = time.perf_counter()
     render.write(frames, out, "mp4", 30)
     t3 = time.perf_counter()

@@ -1,7 +1,9 @@
 """cervixmj: the Smith 2013 cervix model under a balloon dilator, on MuJoCo.
 
 Library entry points: :func:`simulate` (MuJoCo), :func:`reference_solve` (the reduced ODE
-that judges it), :class:`Params` and :func:`load_params`.
+that judges it), :class:`Params`, :func:`load_params` and :func:`load_run` (a saved run
+back as the Trajectory that wrote it). Extension points: cervixmj.variants (models),
+cervixmj.devices, cervixmj.laws (docs/architecture.md).
 """
 
 import os
@@ -13,10 +15,11 @@ import sys
 if sys.platform.startswith("linux"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
+from cervixmj.outputs import load_run  # noqa: E402
 from cervixmj.params import ParameterError, Params  # noqa: E402
 from cervixmj.params import load as load_params  # noqa: E402
 from cervixmj.reference import solve as reference_solve  # noqa: E402
 from cervixmj.simulation import simulate  # noqa: E402
 
-__all__ = ["ParameterError", "Params", "load_params", "reference_solve", "simulate"]
+__all__ = ["ParameterError", "Params", "load_params", "load_run", "reference_solve", "simulate"]
 __version__ = "0.1.0"

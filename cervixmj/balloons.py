@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from cervixmj import figures
+from cervixmj.devices import rigid_balloon
 from cervixmj.outputs import write_run, write_table
 from cervixmj.params import ParameterError, Params
 from cervixmj.simulation import simulate
@@ -71,7 +72,7 @@ def run_all(base: Params, geometries: Sequence[Mapping[str, Any]], traction_kg: 
             "balloon": label(geometry),
             "traction_kg": kg,
             "traction_N": p.traction_total_N,
-            "radial_diameter_cm": 200 * p.balloon_semi_axes_m[0],
+            "radial_diameter_cm": 200 * rigid_balloon.semi_axes_m(p)[0],
             "end_reason": s["end_reason"],
             "expulsion_time_h": s["expulsion_time_h"] if s["expulsion_time_h"] is not None else float("nan"),
             "dilation_at_expulsion_cm": (s["dilation_at_expulsion_cm"]

@@ -1,4 +1,5 @@
-"""Command line: ``cervixmj simulate | reproduce | balloons | render | params``.
+"""Command line: ``cervixmj simulate | reproduce | balloons | render | record | sweep |
+sensitivity | params``.
 
 Bad input (parameters, files, names) ends with one line on stderr and exit code 2, before
 anything is written.
@@ -14,6 +15,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from cervixmj import params as params_mod
+from cervixmj import variants
 from cervixmj.control import SCENARIOS
 from cervixmj.params import ParameterError
 
@@ -39,8 +41,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     sim = sub.add_parser("simulate", help="run one induction, write trajectory.csv + summary.json")
-    sim.add_argument("--model", choices=("quarter", "full"), default="quarter",
-                     help="quarter: the paper's model; full: four arms and a balloon")
+    sim.add_argument("--model", choices=tuple(variants.REGISTRY), default="quarter",
+                     help="; ".join(f"{v.name}: {v.description}" for v in variants.REGISTRY.values()))
     sim.add_argument("--scenario", choices=SCENARIOS, default="pin",
                      help="which springs the controller softens (paper: pin, slide, both)")
     sim.add_argument("--out", required=True, metavar="DIR")
@@ -56,19 +58,27 @@ def _parser() -> argparse.ArgumentParser:
     bal.add_argument("--scenario", choices=SCENARIOS, default="pin")
     _add_param_args(bal)
 
-    ren = sub.add_parser("render", help="simulate once and render an off-screen training video")
-    ren.add_argument("--model", choices=("quarter", "full"), default="full")
+    ren = sub.add_parser("render", help="simulate once (or read --run) and render an off-screen "
+                         "training video")
+    ren.add_argument("--model", choices=tuple(variants.REGISTRY), default="full")
+    ren.add_argument("--run", metavar="DIR", help="render a saved run (simulate --out DIR) "
+                     "instead of simulating; --model, --scenario and parameters come from it")
     ren.add_argument("--scenario", choices=SCENARIOS, default="pin")
     ren.add_argument("--out", required=True, metavar="FILE",
                      help="FILE.mp4 (H.264); with --gif a GIF; with --frames a folder of PNGs")
     ren.add_argument("--seconds", type=float, default=30.0, help="video length (default 30)")
     ren.add_argument("--fps", type=int, default=30)
     ren.add_argument("--size", default="1280x720", metavar="WxH")
-    ren.add_argument("--camera", choices=("oblique", "side", "below", "cutaway"), default="oblique")
+    ren.add_argument("--camera", choices=("oblique", "side", "below", "cutaway"), default="oblique",
+                     help="a named camera of models/scene_*.xml")
     fmt = ren.add_mutually_exclusive_group()
     fmt.add_argument("--gif", action="store_true", help="write an animated GIF instead of MP4")
     fmt.add_argument("--frames", action="store_true", help="write numbered PNG frames into --out")
     _add_param_args(ren)
+
+    rec = sub.add_parser("record", help="write the rerun recording of a saved run")
+    rec.add_argument("--run", required=True, metavar="DIR", help="a run folder (simulate --out DIR)")
+    rec.add_argument("--out", required=True, metavar="FILE.rrd")
 
     swp = sub.add_parser("sweep", help="many inductions from a grid or a sample (sweep TOML)")
     swp.add_argument("--config", required=True, metavar="FILE", help="sweep file (README: Sweeps)")
@@ -80,7 +90,7 @@ def _parser() -> argparse.ArgumentParser:
     sa.add_argument("--out", required=True, metavar="DIR")
     _add_cluster_args(sa)
 
-    sub.add_parser("params", help="list every parameter, its default and allowed range")
+    sub.add_parser("params", help="list every parameter: default, unit, allowed range, owner")
     return ap
 
 
@@ -102,9 +112,9 @@ def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
     if args.rrd:
         from cervixmj.recording import record
 
-        print(f"recording -> {record(traj, args.rrd, p, args.model)} (open with: rerun {args.rrd})")
+        print(f"recording -> {record(traj, args.rrd)} (open with: rerun {args.rrd})")
     s = traj.summary
-    if args.model == "full" and s["expulsion_time_h"] is not None:
+    if s.get("expulsion_time_h") is not None:
         print(f"balloon expelled at {s['expulsion_time_h']:.3f} h, "
               f"dilation {s['dilation_at_expulsion_cm']:.3f} cm")
     print(f"{args.model}/{args.scenario}: ended at {s['end_time_h']:.3f} h ({s['end_reason']}), "
@@ -134,7 +144,7 @@ def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
 
     geometries, traction_kg = balloons.plan(raw_config)
     raw_config = {k: v for k, v in raw_config.items() if k != "balloons"}
-    p = params_mod.load(raw_config, args.assign, base=params_mod.defaults("full"))
+    p = params_mod.load(raw_config, args.assign, model="full")
     with tqdm(total=len(geometries) * len(traction_kg), desc="balloons", unit="run",
               leave=False) as bar:
         def step(name: str) -> None:
@@ -164,21 +174,51 @@ def _video_options(args: argparse.Namespace) -> tuple[int, int]:
     return width, height
 
 
-def _render(args: argparse.Namespace, p: params_mod.Params) -> None:
+def _render(args: argparse.Namespace) -> None:
     from cervixmj import render
     from cervixmj.simulation import simulate
 
     size = _video_options(args)
     fmt = "gif" if args.gif else "frames" if args.frames else "mp4"
-    with _progress_hours(p.max_time_h, f"simulate {args.model}") as bar:
-        traj = simulate(p, args.scenario, args.model,
-                        progress=lambda t: bar.update(round(t / 3600.0 - bar.n, 3)))
+    render.check_output(args.out, fmt)
+    if args.run:
+        from cervixmj.outputs import load_run
+
+        if args.config or args.assign:
+            raise ParameterError("--run renders a saved run as it was: drop --config/--set")
+        traj = load_run(args.run)
+        if traj.qpos is None:
+            raise ParameterError(f"--run {args.run!r}: no joint_positions.csv (a reference run?)")
+    else:
+        p = _model_params(args, args.model)
+        with _progress_hours(p.max_time_h, f"simulate {args.model}") as bar:
+            traj = simulate(p, args.scenario, args.model,
+                            progress=lambda t: bar.update(round(t / 3600.0 - bar.n, 3)))
     with _CountBar(desc="render", unit="frame", leave=False) as bar:
-        frames = render.render_frames(traj, p, args.model, seconds=args.seconds, fps=args.fps,
-                                      size=size, camera_name=args.camera, progress=bar)
+        frames = render.render_frames(traj, seconds=args.seconds, fps=args.fps, size=size,
+                                      camera_name=args.camera, progress=bar)
     out = render.write(frames, args.out, fmt, args.fps)
     print(f"{len(frames)} frames {size[0]}x{size[1]} ({args.camera}) of a "
           f"{traj.summary['end_time_h']:.2f} h induction -> {out}")
+
+
+def _record(args: argparse.Namespace) -> None:
+    from cervixmj.outputs import load_run
+    from cervixmj.recording import record
+
+    if not args.out.endswith(".rrd"):
+        raise ParameterError(f"--out {args.out!r}: a recording is a .rrd file")
+    traj = load_run(args.run)
+    if traj.qpos is None:
+        raise ParameterError(f"--run {args.run!r}: no joint_positions.csv (a reference run?)")
+    print(f"recording -> {record(traj, args.out)} (open with: rerun {args.out})")
+
+
+def _model_params(args: argparse.Namespace, model: str) -> params_mod.Params:
+    """The parameters of --config and --set on the model's defaults, checked against it."""
+    p = params_mod.load(args.config, args.assign, model=model)
+    variants.get(model).check(p)
+    return p
 
 
 class _CountBar(tqdm):
@@ -222,8 +262,10 @@ def _sensitivity(args: argparse.Namespace) -> None:
 
 
 def _params() -> None:
-    for name, default, allowed, doc in params_mod.describe():
-        print(f"{name:32s} {default!s:>10}  {allowed:18s} {doc}")
+    print(f"{'name':30s} {'default':>13s}  {'unit':16s} {'allowed':22s} {'owner':14s} meaning")
+    for name, default, unit, allowed, owner, doc in params_mod.describe():
+        shown = repr(default) if isinstance(default, str) else f"{default:g}"
+        print(f"{name:30s} {shown:>13s}  {unit or '-':16s} {allowed:22s} {owner:14s} {doc}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -241,14 +283,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "sensitivity":
             _sensitivity(args)
             return 0
-        model = getattr(args, "model", "quarter")
-        p = params_mod.load(args.config, args.assign, base=params_mod.defaults(model))
+        if args.command == "render":
+            _render(args)
+            return 0
+        if args.command == "record":
+            _record(args)
+            return 0
+        p = _model_params(args, getattr(args, "model", "quarter"))
         if args.command == "simulate":
             _simulate(args, p)
         elif args.command == "reproduce":
             _reproduce(args, p)
-        elif args.command == "render":
-            _render(args, p)
     except ParameterError as exc:
         print(f"cervixmj: error: {exc}", file=sys.stderr)
         return 2

@@ -1,32 +1,26 @@
-"""Build MuJoCo models of the cervix from the MJCF files and a parameter set.
+"""MjSpec editing shared by the model variants: one quarter arm and the global options.
 
 The XML in ``models/`` is the default variant and loads on its own; every other parameter
-set is applied here with ``mujoco.MjSpec`` (never by editing XML text), so one code path
-builds any variant. Joint names follow the paper: R1, P1, P2, R2 (suffixed per arm in the
-full model).
+set is applied with ``mujoco.MjSpec`` (never by editing XML text), so one code path builds
+any variant (cervixmj/variants.py). Joint names follow the paper: R1, P1, P2, R2, suffixed
+per arm in the full model.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
-import numpy as np
 
-from cervixmj.params import Params
+if TYPE_CHECKING:
+    from cervixmj.params import Params
 
 _PACKAGE_MODELS = Path(__file__).resolve().parent / "models"  # wheel installs
 _REPO_MODELS = Path(__file__).resolve().parent.parent / "models"  # source checkouts
 MODELS_DIR = _PACKAGE_MODELS if _PACKAGE_MODELS.is_dir() else _REPO_MODELS
-QUARTER_XML = MODELS_DIR / "cervix_quarter.xml"
-FULL_XML = MODELS_DIR / "cervix_full.xml"
-N_ARMS = 4
-WALL_HALF_WIDTH = 1.1  # x l: each arm's contact plate reaches past its neighbours' edges
-UTERUS_INCLINE_DEG = 60.0  # lower uterine segment plates, from the horizontal
-# The balloon starts resting on the closed inner os, 10 um into it, so that its contacts
-# exist from the first step (a 10 s step from rest would otherwise carry it through).
-BALLOON_GAP_M = -1e-5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,71 +70,31 @@ def apply_arm(spec: mujoco.MjSpec, p: Params, suffix: str = "") -> None:
         spec.joint(name + suffix).armature = armature
 
 
-def _apply_options(spec: mujoco.MjSpec, p: Params) -> None:
+def apply_options(spec: mujoco.MjSpec, p: Params) -> None:
     spec.option.timestep = p.timestep_s
     spec.option.gravity = [0.0, 0.0, -p.gravity_m_per_s2]
 
 
-def quarter_spec(p: Params) -> mujoco.MjSpec:
-    spec = mujoco.MjSpec.from_file(str(QUARTER_XML))
-    apply_arm(spec, p)
-    _apply_options(spec, p)
-    return spec
+EMPTY_PREFIX_WARNING = "Attaching a spec with an empty prefix"
 
 
-def arm_suffixes() -> list[str]:
-    return [f"_{k}" for k in range(N_ARMS)]
+def attach_fragment(spec: mujoco.MjSpec, path: Path) -> None:
+    """Attach a device's MJCF fragment at the world origin, keeping its names unprefixed.
+
+    MuJoCo warns that an empty prefix "may prevent the model from being saved correctly"
+    (it still saves and reloads; a device's names are its interface, so no prefix). The
+    warning goes to MUJOCO_LOG.TXT in the working folder unless silenced here.
+    """
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda message: None)
+    try:
+        spec.attach(mujoco.MjSpec.from_file(str(path)), frame=spec.worldbody.add_frame(), prefix="")
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
-def full_spec(p: Params) -> mujoco.MjSpec:
-    """The four-arm cervix with its balloon (or, in tip mode, without one)."""
-    spec = mujoco.MjSpec.from_file(str(FULL_XML))
-    l = p.wall_thickness_m
-    for suffix in arm_suffixes():
-        apply_arm(spec, p, suffix)
-        wall = spec.geom("wall" + suffix)
-        wall.pos = [-l / 2.0, 0.0, 0.0]
-        wall.size = [l / 2.0, WALL_HALF_WIDTH * l, p.arm_radius_cm / 100.0]
-        _place_uterus(spec.geom("uterus" + suffix), anchor_radius=l + p.initial_opening_m)
-    _apply_options(spec, p)
-    spec.geom("canal_axis").fromto[5] = -p.cervix_length_cm / 100.0
-    for name in ("external_os", "catheter"):
-        spec.site(name).pos[2] = -p.cervix_length_cm / 100.0
-    if p.traction_mode == "tip":
-        spec.delete(spec.sensor("balloon_contacts"))
-        spec.delete(spec.actuator("traction"))
-        spec.delete(spec.body("balloon"))
-        return spec
-    radial, axial = p.balloon_semi_axes_m
-    geom = spec.geom("balloon")
-    if p.balloon_shape == "sphere":
-        geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
-        geom.size = [radial, 0.0, 0.0]
-    else:
-        geom.type = mujoco.mjtGeom.mjGEOM_ELLIPSOID
-        geom.size = [radial, radial, axial]
-    geom.mass = p.balloon_mass_kg
-    if p.balloon_friction > 0.0:
-        geom.condim = 3
-        geom.friction = [p.balloon_friction, 0.0, 0.0]
-    spec.body("balloon").pos = [0.0, 0.0, axial + p.arm_radius_cm / 100.0 + BALLOON_GAP_M]
-    angle = np.radians(p.traction_angle_deg)
-    spec.actuator("traction").gear = [np.sin(angle), 0.0, -np.cos(angle), 0.0, 0.0, 0.0]
-    return spec
-
-
-def _place_uterus(geom, anchor_radius: float) -> None:
-    """Put a lower-uterine-segment plate's inner face on the line rising from the anchor."""
-    phi = np.radians(UTERUS_INCLINE_DEG)
-    half_length, _, half_thickness = geom.size
-    up = np.array([np.cos(phi), 0.0, np.sin(phi)])  # along the plate, away from the os
-    inward = np.array([-np.sin(phi), 0.0, np.cos(phi)])  # its face normal, towards the balloon
-    geom.pos = np.array([anchor_radius, 0.0, 0.0]) + half_length * up - half_thickness * inward
-
-
-def build(p: Params, model: str) -> mujoco.MjModel:
-    if model == "quarter":
-        return quarter_spec(p).compile()
-    if model == "full":
-        return full_spec(p).compile()
-    raise ValueError(f"model {model!r}: must be quarter or full")
+def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """``spec.compile()``, without the attach warning it would repeat on every compile."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=EMPTY_PREFIX_WARNING)
+        return spec.compile()

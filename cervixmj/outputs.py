@@ -1,4 +1,5 @@
-"""Files a run leaves behind: trajectory.csv, summary.json, comparison tables.
+"""Files a run leaves behind: trajectory.csv, summary.json, joint_positions.csv, tables;
+and :func:`load_run`, which reads a run folder back into the Trajectory that wrote it.
 
 Writes are all-or-nothing: each file goes to a temporary name in the same folder and is
 renamed into place, so an interrupted or failed run never leaves a half-written file.
@@ -14,8 +15,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 
+from cervixmj import params as params_mod
+from cervixmj import variants
+from cervixmj.parameter import ParameterError
 from cervixmj.trajectory import Trajectory
 
 
@@ -56,12 +61,57 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     return {name: np.atleast_1d(data[name]) for name in data.dtype.names}
 
 
+def joint_names(model: mujoco.MjModel) -> list[str]:
+    """A column name, with its unit, for every qpos entry (free joints: position, quaternion)."""
+    names = []
+    for j in range(model.njnt):
+        name, kind = model.joint(j).name, model.jnt_type[j]
+        if kind == mujoco.mjtJoint.mjJNT_FREE:
+            names += [f"{name}_{a}_m" for a in "xyz"] + [f"{name}_q{a}" for a in "wxyz"]
+        elif kind == mujoco.mjtJoint.mjJNT_BALL:
+            names += [f"{name}_q{a}" for a in "wxyz"]
+        else:
+            names.append(f"{name}_rad" if kind == mujoco.mjtJoint.mjJNT_HINGE else f"{name}_m")
+    return names
+
+
 def write_run(traj: Trajectory, out_dir: str | Path) -> Path:
-    """``out_dir/trajectory.csv`` and ``out_dir/summary.json``."""
+    """``out_dir/trajectory.csv``, ``out_dir/summary.json`` (with the full parameters) and,
+    for engine runs, ``out_dir/joint_positions.csv`` (MuJoCo's qpos on the same grid, to
+    render or record the run later without simulating again)."""
     out = Path(out_dir)
     atomic_write(out / "trajectory.csv", csv_text(traj.columns))
+    if traj.qpos is not None:
+        model = variants.get(traj.model).build(traj.params)
+        columns = {"time_s": traj["time_s"], **dict(zip(joint_names(model), traj.qpos.T))}
+        atomic_write(out / "joint_positions.csv", csv_text(columns))
     atomic_write(out / "summary.json", json.dumps(_jsonable(traj.summary), indent=2) + "\n")
     return out
+
+
+def load_run(folder: str | Path) -> Trajectory:
+    """The Trajectory a run folder holds (``cervixmj simulate --out`` or :func:`write_run`):
+    columns, summary, parameters and, where written, the joint positions."""
+    folder = Path(folder)
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+        columns = read_csv(folder / "trajectory.csv")
+    except FileNotFoundError as exc:
+        raise ParameterError(f"--run {str(folder)!r}: not a run folder ({Path(exc.filename).name} "
+                             "missing)") from None
+    except (json.JSONDecodeError, ValueError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"--run {str(folder)!r}: unreadable run files ({exc})") from None
+    if not isinstance(summary, dict) or "params" not in summary or "model" not in summary:
+        raise ParameterError(f"--run {str(folder)!r}: summary.json lacks the model or the parameters")
+    p = params_mod.load(overrides=summary["params"], model=summary["model"])
+    qpos = None
+    if (folder / "joint_positions.csv").exists():
+        joints = read_csv(folder / "joint_positions.csv")
+        names = joint_names(variants.get(summary["model"]).build(p))
+        if list(joints)[1:] != names:
+            raise ParameterError(f"--run {str(folder)!r}: joint_positions.csv does not match the model")
+        qpos = np.column_stack([joints[n] for n in names])
+    return Trajectory(columns, summary, p, qpos=qpos)
 
 
 def write_table(rows: Sequence[dict[str, Any]], csv_path: Path, md_path: Path) -> str:

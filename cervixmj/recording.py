@@ -2,8 +2,9 @@
 
 A recording holds, on the timeline ``induction_time`` (simulated seconds): every time series
 of the run with its unit in its entity path, the 3-D scene at each trajectory sample (arms as
-capsules, anchors, the balloon as an ellipsoid of its real size and pose, the canal opening
-as a closed line, the smooth tissue surface through the arms), the run's parameters and
+capsules, anchors, the canal opening as a closed line, the smooth tissue surface through
+the arms, and the device as it draws itself: the balloon as an ellipsoid of its real size
+and pose), the run's parameters and
 summary as Markdown, and a blueprint that lays out the 3-D view beside the plots. It is
 written to a file only: no viewer is spawned and nothing connects to a network (the viewer
 is where rerun's usage analytics live); the file appears under its name only once complete.
@@ -20,20 +21,19 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from cervixmj.model import arm_suffixes, build
-from cervixmj.params import Params
+from cervixmj import devices, variants
 from cervixmj.render import surface_points
 from cervixmj.trajectory import Trajectory
 
 TIMELINE = "induction_time"
 TISSUE = (219, 133, 133)
-BALLOON = (242, 217, 77)
 ARM_COLORS = [(214, 39, 40), (31, 119, 180), (44, 160, 44), (148, 103, 189)]
 
 
-def _series(model: str) -> dict[str, list[str]]:
+def _series(run: Trajectory) -> dict[str, list[str]]:
     """Time-series views (entity folder -> columns); units are in the entity names."""
-    arms = [f"_arm{k}" for k in range(4)] if model == "full" else [""]
+    variant = variants.get(run.model)
+    arms = [f"_arm{k}" for k in range(variant.n_arms)] if variant.per_arm_outputs else [""]
     series = {
         "plots/opening": ["dilation_cm", "effacement_cm"],
         "plots/dilation_rate_cm_per_h": ["dilation_rate_cm_per_h", "desired_rate_cm_per_h"],
@@ -41,17 +41,15 @@ def _series(model: str) -> dict[str, list[str]]:
         "plots/k2_N_per_m": [f"k2_N_per_m{a}" for a in arms],
         "plots/traction_N": ["traction_N"],
     }
-    if model == "full":
-        series["plots/balloon_z_cm"] = ["balloon_z_cm"]
-        series["plots/contact_force_N"] = ["contact_force_N"]
+    series.update(devices.get(run.device).series)
     return series
 
 
-def blueprint(model: str) -> rrb.Blueprint:
+def blueprint(run: Trajectory) -> rrb.Blueprint:
     whole_run = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
                                                       end=rrb.TimeRangeBoundary.infinite()))
     plots = [rrb.TimeSeriesView(name=folder.split("/", 1)[1], origin=folder, axis_x=whole_run)
-             for folder in _series(model)]
+             for folder in _series(run)]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -97,9 +95,10 @@ def _markdown_table(values: dict) -> str:
     return "\n".join(rows)
 
 
-def record(traj: Trajectory, path: str | Path, p: Params, model: str) -> Path:
-    """Write ``traj`` (an engine run of ``model`` with parameters ``p``) as an .rrd file."""
-    if traj.qpos is None:
+def record(run: Trajectory, path: str | Path) -> Path:
+    """Write ``run`` (an engine run, fresh or read back with ``cervixmj.load_run``) as an
+    .rrd file."""
+    if run.qpos is None:
         raise ValueError("record needs an engine trajectory (cervixmj.simulate)")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -107,9 +106,9 @@ def record(traj: Trajectory, path: str | Path, p: Params, model: str) -> Path:
     rec = rr.RecordingStream("cervixmj", send_properties=False)
     rec.set_log_time_enabled(False)  # induction_time is the only timeline that means anything
     rec.set_log_tick_enabled(False)
-    rec.save(tmp, default_blueprint=blueprint(model))
+    rec.save(tmp, default_blueprint=blueprint(run))
     try:
-        _log_all(rec, traj, p, model)
+        _log_all(rec, run)
         rec.flush()
         rec.disconnect()
         os.replace(tmp, path)
@@ -119,31 +118,30 @@ def record(traj: Trajectory, path: str | Path, p: Params, model: str) -> Path:
     return path
 
 
-def _log_all(rec: rr.RecordingStream, traj: Trajectory, p: Params, model: str) -> None:
-    cols = traj.columns
-    summary = {k: v for k, v in traj.summary.items() if k != "params"}
+def _log_all(rec: rr.RecordingStream, run: Trajectory) -> None:
+    cols = run.columns
+    summary = {k: v for k, v in run.summary.items() if k != "params"}
     rec.log("info/summary", rr.TextDocument("## Run summary\n\n" + _markdown_table(summary),
                                             media_type=rr.MediaType.MARKDOWN), static=True)
-    rec.log("info/params", rr.TextDocument("## Parameters\n\n" + _markdown_table(p.as_dict()),
+    rec.log("info/params", rr.TextDocument("## Parameters\n\n" + _markdown_table(run.params.as_dict()),
                                            media_type=rr.MediaType.MARKDOWN), static=True)
     times = rr.TimeColumn(TIMELINE, duration=cols["time_s"])
-    for folder, names in _series(model).items():
+    for folder, names in _series(run).items():
         for n, name in enumerate(names):
             entity = f"{folder}/{name}" if len(names) > 1 else folder
             color = ARM_COLORS[n % 4] if "arm" in name else [(214, 39, 40), (60, 60, 60)][n % 2]
             rec.log(entity, rr.SeriesLines(names=name, colors=[color]), static=True)
             rec.send_columns(entity, indexes=[times], columns=rr.Scalars.columns(scalars=cols[name]))
-    _log_scene(rec, traj, p, model)
+    _log_scene(rec, run)
 
 
-def _log_scene(rec: rr.RecordingStream, traj: Trajectory, p: Params, model: str) -> None:
-    m = build(p, model)
+def _log_scene(rec: rr.RecordingStream, run: Trajectory) -> None:
+    p, variant, device = run.params, variants.get(run.model), devices.get(run.device)
+    m = variant.build(p)
     d = mujoco.MjData(m)
-    suffixes = arm_suffixes() if model == "full" else [""]
-    arms = [m.body("arm" + s).id for s in suffixes]
-    tips = [m.site("arm_tip" + s).id for s in suffixes]
-    r1 = [m.jnt_qposadr[m.joint("R1" + s).id] for s in suffixes]
-    balloon = m.geom("balloon").id if "balloon_z_cm" in traj.columns else -1
+    arms = [m.body("arm" + s).id for s in variant.arm_suffixes]
+    tips = [m.site("arm_tip" + s).id for s in variant.arm_suffixes]
+    r1 = [m.jnt_qposadr[m.joint("R1" + s).id] for s in variant.arm_suffixes]
     rec.log("scene", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     mujoco.mj_kinematics(m, d)
     rec.log("scene/anchors", rr.Points3D([d.xpos[b] for b in arms], radii=0.0015,
@@ -151,8 +149,8 @@ def _log_scene(rec: rr.RecordingStream, traj: Trajectory, p: Params, model: str)
     depth = -p.cervix_length_cm / 100.0
     rec.log("scene/canal_axis", rr.LineStrips3D([[[0, 0, 0.03], [0, 0, depth]]], radii=0.0003,
                                                 colors=[(60, 60, 60)]), static=True)
-    for i, t in enumerate(traj["time_s"]):
-        d.qpos[:] = traj.qpos[i]
+    for i, t in enumerate(run["time_s"]):
+        d.qpos[:] = run.qpos[i]
         mujoco.mj_kinematics(m, d)
         rec.set_time(TIMELINE, duration=float(t))
         starts = np.array([d.xpos[b] for b in arms])
@@ -167,10 +165,4 @@ def _log_scene(rec: rr.RecordingStream, traj: Trajectory, p: Params, model: str)
         vertices, triangles = _surface_mesh(pts)
         rec.log("scene/cervix_surface", rr.Mesh3D(vertex_positions=vertices, triangle_indices=triangles,
                                                   albedo_factor=(*TISSUE, 200)))
-        if balloon >= 0:
-            size = m.geom_size[balloon]
-            half = size[[0, 0, 0]] if m.geom_type[balloon] == mujoco.mjtGeom.mjGEOM_SPHERE else size
-            w, x, y, z = d.xquat[m.geom_bodyid[balloon]]
-            rec.log("scene/balloon", rr.Ellipsoids3D(
-                centers=[d.geom_xpos[balloon]], half_sizes=[half], quaternions=[[x, y, z, w]],
-                colors=[BALLOON], fill_mode=rr.components.FillMode.Solid))
+        device.record(rec, m, d)

@@ -7,7 +7,9 @@ With theta = theta_R1 the only coordinate (kinematics.py), virtual work of Eq. 6
 
 with the controller evaluated on the state itself (no algebraic loop: the rate is l sin(theta)
 theta'). The system is stiff (I/B1 ~ 1e-7 s), hence Radau. This module shares only the
-parameters, the ramps and the feedback law with the MuJoCo path, so it can judge it.
+parameter set with the MuJoCo path: it writes the paper's ramps, feedback law and geometry
+itself (nothing from control.py, kinematics.py or the laws), so that a wrong ramp or law
+in the engine cannot pass the agreement tests by being wrong in both.
 """
 
 from __future__ import annotations
@@ -17,9 +19,22 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from cervixmj import control, kinematics
 from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory, sample_times, summarize
+
+CM_PER_H_PER_M_PER_S = 3.6e5
+
+
+def half_cosine(t_s, duration_s):
+    """Fig. 3's smooth ramp from 0 to 1 over ``duration_s``: (1 - cos(pi t / T)) / 2."""
+    x = np.clip(np.asarray(t_s, dtype=float) / duration_s, 0.0, 1.0)
+    return 0.5 - 0.5 * np.cos(np.pi * x)
+
+
+def gains(p: Params, scenario: str) -> tuple[float, float]:
+    """(pin gain, slide gain) of a scenario (Results): the other spring stays at zero."""
+    return ({"pin": p.pin_gain, "both": p.pin_gain}.get(scenario, 0.0),
+            {"slide": p.slide_gain, "both": p.slide_gain}.get(scenario, 0.0))
 
 
 class ReducedQuarter:
@@ -27,19 +42,31 @@ class ReducedQuarter:
 
     def __init__(self, p: Params, scenario: str):
         self.p = p
-        self.g1, self.g2 = control.gains(p, scenario)
+        if scenario not in ("pin", "slide", "both"):
+            raise ValueError(f"scenario {scenario!r}: must be pin, slide or both")
+        self.g1, self.g2 = gains(p, scenario)
         self.l = p.wall_thickness_m
         self.s0 = p.initial_opening_m
         m = p.arm_mass_kg
         self.inertia = m * self.l**2 / 12.0 + m * (self.l / 2.0) ** 2
         self.gravity_force = m * p.gravity_m_per_s2 / 2.0  # weight at the link's mid-point
 
+    def desired(self, t):
+        """Desired radius rate, cm/h: half the diameter rate (endnote b), ramped in."""
+        return 0.5 * self.p.target_dilation_rate_cm_per_h * half_cosine(t, self.p.rate_ramp_s)
+
+    def traction(self, t):
+        """One quarter's share of the catheter traction, ramped in (N)."""
+        return self.p.traction_total_N / 4.0 * half_cosine(t, self.p.traction_ramp_s)
+
     def rate_error(self, t: float, theta: float, omega: float) -> float:
-        rate = self.l * np.sin(theta) * omega * control.M_PER_S_TO_CM_PER_H
-        return rate - control.desired_radius_rate_cm_per_h(self.p, t)
+        rate = self.l * np.sin(theta) * omega * CM_PER_H_PER_M_PER_S
+        return rate - self.desired(t)
 
     def springs(self, t: float, theta: float, omega: float) -> tuple[float, float]:
-        return control.spring_constants(self.g1, self.g2, self.rate_error(t, theta, omega))
+        """The paper's law K = G max(e, 0)."""
+        e = max(self.rate_error(t, theta, omega), 0.0)
+        return self.g1 * e, self.g2 * e
 
     def rhs(self, t: float, y: np.ndarray, springs_on: bool) -> np.ndarray:
         """One smooth branch of the clamped law: springs off (K = 0) or on (K = G e, unclamped)."""
@@ -48,7 +75,7 @@ class ReducedQuarter:
         e = self.rate_error(t, theta, omega) if springs_on else 0.0
         k1, k2 = self.g1 * e, self.g2 * e
         s, c = np.sin(theta), np.cos(theta)
-        drive = (control.arm_traction_N(p, t) + self.gravity_force) * l * c
+        drive = (self.traction(t) + self.gravity_force) * l * c
         slide = (k2 * l * (1.0 - c) + p.slide_damping * l * s * omega) * l * s
         torque = drive - k1 * theta - p.pin_damping * omega - slide
         return np.array([omega, torque / self.inertia])
@@ -62,7 +89,7 @@ def solve(p: Params, scenario: str = "pin", rtol: float = 1e-8) -> Trajectory:
     stop_radius = p.full_dilation_cm / 200.0
 
     def full(t: float, y: np.ndarray) -> float:
-        return kinematics.opening_radius(y[0], m.l, m.s0) - stop_radius
+        return m.s0 + m.l * (1.0 - np.cos(y[0])) - stop_radius  # Eq. 4: s_P1
 
     full.terminal = True
     full.direction = 1.0
@@ -76,22 +103,22 @@ def solve(p: Params, scenario: str = "pin", rtol: float = 1e-8) -> Trajectory:
     theta, omega = sol.sol(t)
     k_steps = np.array([m.springs(ti, *yi) for ti, yi in zip(sol.t, sol.y.T)])
     k_samples = np.array([m.springs(ti, th, om) for ti, th, om in zip(t, theta, omega)])
-    radius_rate = m.l * np.sin(theta) * omega * control.M_PER_S_TO_CM_PER_H
+    radius_rate = m.l * np.sin(theta) * omega * CM_PER_H_PER_M_PER_S
     columns = {
         "time_s": t,
-        "dilation_cm": 200.0 * kinematics.opening_radius(theta, m.l, m.s0),
-        "effacement_cm": 100.0 * kinematics.effacement(theta, m.l),
+        "dilation_cm": 200.0 * (m.s0 + m.l * (1.0 - np.cos(theta))),  # Eq. 4: 2 s_P1
+        "effacement_cm": 100.0 * m.l * np.sin(theta),  # Eq. 4: s_P2
         "dilation_rate_cm_per_h": 2.0 * radius_rate,
-        "desired_rate_cm_per_h": 2.0 * control.desired_radius_rate_cm_per_h(p, t),
+        "desired_rate_cm_per_h": 2.0 * m.desired(t),
         "k1_Nm_per_rad": k_samples[:, 0],
         "k2_N_per_m": k_samples[:, 1],
-        "traction_N": control.arm_traction_N(p, t),
+        "traction_N": 4.0 * m.traction(t),  # the whole catheter pull, as the engine reports it
     }
     summary = summarize(columns, model="quarter", scenario=scenario, params=p, end_time_s=end_s,
                         end_reason=end_reason, max_k1=max(k_steps[:, 0].max(), k_samples[:, 0].max()),
                         max_k2=max(k_steps[:, 1].max(), k_samples[:, 1].max()),
                         wall_time_s=wall, solver="reference-radau")
-    return Trajectory(columns, summary)
+    return Trajectory(columns, summary, p)
 
 
 class _Piecewise:

@@ -1,10 +1,13 @@
 """Off-screen training videos: one simulation, then MuJoCo's Renderer on its recorded states.
 
-The induction is simulated once; each frame then only sets the recorded joint positions
-(interpolated to the frame's time) and runs MuJoCo's kinematics, so a 30 s video of a 6 h
-induction costs one simulation and 900 renders. Frames show the arms, the balloon, the
-canal and a smooth tissue surface through the four arms (the paper's "compliant covering",
-drawn as triangles added to the scene), with a text overlay a trainee can read.
+The induction is simulated once (or read back with ``cervixmj.load_run``); each frame then
+only sets the recorded joint positions (interpolated to the frame's time) and runs MuJoCo's
+kinematics, so a 30 s video of a 6 h induction costs one simulation and 900 renders. The
+scene is the model variant's scene file (models/scene_*.xml: lights and the named
+cameras), built with the run's own parameters and device; frames show the arms, the
+device (which draws its own extras), the canal and a smooth tissue surface through the
+arms (the paper's "compliant covering", drawn as triangles added to the scene), with a
+text overlay a trainee can read.
 
 OpenGL: MuJoCo picks its backend from ``MUJOCO_GL`` when it is first imported; importing
 cervixmj first makes that ``egl`` on Linux (cervixmj/__init__.py). :class:`RenderError`
@@ -22,8 +25,9 @@ import mujoco
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from cervixmj.model import arm_suffixes, full_spec, quarter_spec
-from cervixmj.params import Params
+from cervixmj import devices, variants
+from cervixmj.drawing import add_capsule, add_triangle
+from cervixmj.model import compile_spec
 from cervixmj.simulation import interpolate_qpos
 from cervixmj.trajectory import Trajectory
 
@@ -37,31 +41,26 @@ class RenderError(RuntimeError):
     """Rendering is not possible here (no OpenGL backend, no encoder)."""
 
 
-def camera(name: str, p: Params) -> mujoco.MjvCamera:
-    """Free cameras around the os, framed on the cervix width (l + s_init)."""
-    if name not in CAMERAS:
-        raise ValueError(f"camera {name!r}: must be one of {', '.join(CAMERAS)}")
-    r = p.wall_thickness_m + p.initial_opening_m
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.lookat[:] = [0.0, 0.0, 0.05 * r]
-    azimuth, elevation, distance = {"oblique": (135.0, -28.0, 6.2), "side": (90.0, -4.0, 6.0),
-                                     "below": (135.0, 62.0, 5.4), "cutaway": (90.0, -18.0, 5.6)}[name]
-    cam.azimuth, cam.elevation, cam.distance = azimuth, elevation, distance * r
-    return cam
+#: The cervix width r = l + s_init (Table 1) the scene files' cameras are placed for.
+SCENE_WIDTH_M = 0.0225
+CUTAWAY = "cutaway"  # the camera whose near half of the tissue and near arms are left out
 
 
-def _scene_spec(p: Params, model: str) -> mujoco.MjSpec:
-    """The simulated model plus what only the camera needs: soft lights, no shadows."""
-    spec = full_spec(p) if model == "full" else quarter_spec(p)
-    spec.worldbody.add_light(name="key", pos=[0.15, -0.15, 0.25], dir=[-0.5, 0.5, -0.8],
-                             diffuse=[0.6, 0.6, 0.6], castshadow=False)
-    spec.worldbody.add_light(name="fill", pos=[-0.15, 0.1, -0.2], dir=[0.5, -0.3, 0.8],
-                             diffuse=[0.3, 0.3, 0.35], castshadow=False)
-    spec.visual.headlight.ambient = [0.25, 0.25, 0.25]
-    for light in spec.lights:
-        light.castshadow = False  # shadows cost 4x the frame time in software rendering
-    return spec
+def _scene(p, variant: variants.Variant, size: tuple[int, int]) -> mujoco.MjModel:
+    """The run's model in its variant's scene, cameras scaled to this cervix's width."""
+    spec = variant.spec(p, scene=True)
+    scale = (p.wall_thickness_m + p.initial_opening_m) / SCENE_WIDTH_M
+    for cam in spec.cameras:
+        cam.pos = [scale * x for x in cam.pos]
+    spec.visual.global_.offwidth = max(size[0], 640)
+    spec.visual.global_.offheight = max(size[1], 480)
+    return compile_spec(spec)
+
+
+def _camera_side(m: mujoco.MjModel, camera_name: str) -> float:
+    """Azimuth (rad) of the side the camera looks from."""
+    x, y, _ = m.cam_pos0[m.camera(camera_name).id]
+    return math.atan2(y, x)
 
 
 def frame_times(end_time_s: float, seconds: float, fps: int) -> np.ndarray:
@@ -70,7 +69,7 @@ def frame_times(end_time_s: float, seconds: float, fps: int) -> np.ndarray:
     return np.linspace(0.0, end_time_s, n)
 
 
-def surface_points(p: Params, theta: Sequence[float]) -> np.ndarray:
+def surface_points(p, theta: Sequence[float]) -> np.ndarray:
     """Grid (azimuth x along-the-wall x 3) of the tissue surface through the arms.
 
     Arm k sits at azimuth 90k degrees with R1 angle theta[k]; between arms the angle is
@@ -92,36 +91,12 @@ def surface_points(p: Params, theta: Sequence[float]) -> np.ndarray:
     return np.stack([radius * np.cos(phi)[:, None], radius * np.sin(phi)[:, None], z], axis=-1)
 
 
-def _add_triangle(scene: mujoco.MjvScene, a, b, c, rgba) -> None:
-    if scene.ngeom >= scene.maxgeom:
-        return
-    e1, e2 = b - a, c - a
-    n = np.cross(e1, e2)
-    norm = np.linalg.norm(n)
-    if norm < 1e-12:
-        return
-    g = scene.geoms[scene.ngeom]
-    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_TRIANGLE, np.ones(3), a,
-                        np.column_stack([e1, e2, n / norm]).ravel(), rgba)
-    scene.ngeom += 1
-
-
-def _add_capsule(scene: mujoco.MjvScene, a, b, radius: float, rgba) -> None:
-    if scene.ngeom >= scene.maxgeom:
-        return
-    g = scene.geoms[scene.ngeom]
-    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3),
-                        np.eye(3).ravel(), rgba)
-    mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, radius, a, b)
-    scene.ngeom += 1
-
-
-def add_tissue(scene: mujoco.MjvScene, p: Params, theta: Sequence[float], cutaway: bool,
-               camera_azimuth_deg: float) -> None:
+def add_tissue(scene: mujoco.MjvScene, p, theta: Sequence[float], cutaway: bool,
+               facing: float) -> None:
     """The smooth covering and the opening's rim; ``cutaway`` leaves out the half facing
-    the camera so that the balloon inside stays visible."""
+    the camera (which looks from azimuth ``facing``, rad) so that the device inside stays
+    visible."""
     pts = surface_points(p, theta)
-    facing = _camera_side(camera_azimuth_deg)
     for i in range(N_AZIMUTH):
         j = (i + 1) % N_AZIMUTH
         mid_phi = 2.0 * math.pi * (i + 0.5) / N_AZIMUTH
@@ -129,29 +104,17 @@ def add_tissue(scene: mujoco.MjvScene, p: Params, theta: Sequence[float], cutawa
             continue
         for k in range(N_ALONG - 1):
             a, b, c, d = pts[i, k], pts[j, k], pts[j, k + 1], pts[i, k + 1]
-            _add_triangle(scene, a, d, c, TISSUE_RGBA)  # wound so the normal faces outwards
-            _add_triangle(scene, a, c, b, TISSUE_RGBA)
-        _add_capsule(scene, pts[i, -1], pts[j, -1], 0.0006, OPENING_RGBA)
+            add_triangle(scene, a, d, c, TISSUE_RGBA)  # wound so the normal faces outwards
+            add_triangle(scene, a, c, b, TISSUE_RGBA)
+        add_capsule(scene, pts[i, -1], pts[j, -1], 0.0006, OPENING_RGBA)
 
 
-def _camera_side(azimuth_deg: float) -> float:
-    """Azimuth (rad) of the side the camera looks from: it sits behind its view direction."""
-    return math.radians(azimuth_deg + 180.0)
-
-
-def _hide_near_arm(m: mujoco.MjModel, azimuth_deg: float) -> None:
-    """Cutaway: make the arm on the camera's side invisible, so the canal is in view."""
-    side = _camera_side(azimuth_deg)
-    for k, suffix in enumerate(arm_suffixes()):
-        if math.cos(math.radians(90.0 * k) - side) > 0.5:
+def _hide_near_arms(m: mujoco.MjModel, variant: variants.Variant, side: float) -> None:
+    """Cutaway: make the arms on the camera's side invisible, so the canal is in view."""
+    for azimuth, suffix in zip(variant.arm_azimuth_deg, variant.arm_suffixes):
+        if math.cos(math.radians(azimuth) - side) > 0.5:
             body = m.body("arm" + suffix).id
             m.geom_rgba[m.geom_bodyid == body, 3] = 0.0
-
-
-def add_catheter(scene: mujoco.MjvScene, balloon_pos: np.ndarray, p: Params) -> None:
-    """The catheter shaft, from the balloon down through the canal and out of it."""
-    end = np.array([0.0, 0.0, -p.cervix_length_cm / 100.0 - 0.02])
-    _add_capsule(scene, balloon_pos, end, 0.0012, np.array([0.92, 0.92, 0.88, 1.0], np.float32))
 
 
 def _hm(seconds: float) -> str:
@@ -159,23 +122,16 @@ def _hm(seconds: float) -> str:
     return f"{minutes // 60}:{minutes % 60:02d}"
 
 
-def overlay_lines(traj: Trajectory, t: float) -> list[str]:
-    """The trainee's read-out: elapsed time, dilation, effacement, the balloon's state."""
-    cols, s = traj.columns, traj.summary
+def overlay_lines(run: Trajectory, t: float) -> list[str]:
+    """The trainee's read-out: elapsed time, dilation, effacement, the device's state."""
+    cols = run.columns
     times = cols["time_s"]
     dil = float(np.interp(t, times, cols["dilation_cm"]))
     eff = float(np.interp(t, times, cols["effacement_cm"]))
     lines = [f"Induction time  {_hm(t)} h:mm", f"Dilation  {dil:4.2f} cm    Effacement  {eff:4.2f} cm"]
-    if "balloon_z_cm" in cols:
-        z0, z = cols["balloon_z_cm"][0], float(np.interp(t, times, cols["balloon_z_cm"]))
-        expelled = s.get("expulsion_time_h")
-        if expelled is not None and t >= expelled * 3600.0 - 1e-6:
-            state = f"Balloon expelled at {_hm(expelled * 3600.0)}"
-        elif z0 - z > 0.5:
-            state = f"Balloon descending: {z0 - z:3.1f} cm below the start"
-        else:
-            state = "Balloon pressing on the inner os"
-        lines.append(state)
+    device_line = devices.get(run.device).overlay(run, t)
+    if device_line is not None:
+        lines.append(device_line)
     return lines
 
 
@@ -213,17 +169,18 @@ class _Overlay:
         return np.asarray(img)
 
 
-def render_frames(traj: Trajectory, p: Params, model: str, *, seconds: float = 30.0,
-                  fps: int = 30, size: tuple[int, int] = (1280, 720), camera_name: str = "oblique",
+def render_frames(run: Trajectory, *, seconds: float = 30.0, fps: int = 30,
+                  size: tuple[int, int] = (1280, 720), camera_name: str = "oblique",
                   progress: Callable[[int, int], None] | None = None) -> np.ndarray:
-    """All frames (n x height x width x 3, uint8) of a recorded induction."""
-    if traj.qpos is None:
+    """All frames (n x height x width x 3, uint8) of a recorded induction (an engine run,
+    fresh or read back with ``cervixmj.load_run``)."""
+    if run.qpos is None:
         raise ValueError("render_frames needs an engine trajectory (cervixmj.simulate)")
+    if camera_name not in CAMERAS:
+        raise ValueError(f"camera {camera_name!r}: must be one of {', '.join(CAMERAS)}")
+    p, variant, device = run.params, variants.get(run.model), devices.get(run.device)
     width, height = size
-    spec = _scene_spec(p, model)
-    spec.visual.global_.offwidth = max(width, 640)
-    spec.visual.global_.offheight = max(height, 480)
-    m = spec.compile()
+    m = _scene(p, variant, size)
     d = mujoco.MjData(m)
     try:
         renderer = mujoco.Renderer(m, height, width, max_geom=4000)
@@ -231,33 +188,44 @@ def render_frames(traj: Trajectory, p: Params, model: str, *, seconds: float = 3
         raise RenderError(
             f"no OpenGL backend (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}): {exc}. Set "
             "MUJOCO_GL=egl (or osmesa, glfw) before mujoco is first imported") from None
-    cam = camera(camera_name, p)
-    if camera_name == "cutaway" and model == "full":
-        _hide_near_arm(m, cam.azimuth)
+    side, cutaway = _camera_side(m, camera_name), camera_name == CUTAWAY
+    if cutaway:
+        _hide_near_arms(m, variant, side)
     opt = mujoco.MjvOption()
     opt.geomgroup[2] = 0  # contact plates and the uterine segment: drawn as the smooth tissue
     opt.sitegroup[:] = 0
-    balloon = m.body("balloon").id if model == "full" and p.traction_mode == "balloon" else -1
-    r1 = [m.jnt_qposadr[m.joint("R1" + s).id] for s in (arm_suffixes() if model == "full" else [""])]
-    times = frame_times(traj.summary["end_time_h"] * 3600.0, seconds, fps)
+    r1 = [m.jnt_qposadr[m.joint("R1" + s).id] for s in variant.arm_suffixes]
+    times = frame_times(run.summary["end_time_h"] * 3600.0, seconds, fps)
     overlay = _Overlay(width)
     backdrop = _backdrop(height, width)
     frames = np.empty((len(times), height, width, 3), dtype=np.uint8)
     with renderer:
         for n, t in enumerate(times):
-            d.qpos[:] = interpolate_qpos(m, traj["time_s"], traj.qpos, t)
+            d.qpos[:] = interpolate_qpos(m, run["time_s"], run.qpos, t)
             mujoco.mj_kinematics(m, d)
-            renderer.update_scene(d, cam, opt)
-            add_tissue(renderer.scene, p, d.qpos[r1], camera_name == "cutaway", cam.azimuth)
-            if balloon >= 0:
-                add_catheter(renderer.scene, d.xpos[balloon], p)
+            mujoco.mj_camlight(m, d)  # the scene's fixed cameras and lights
+            renderer.update_scene(d, camera_name, opt)
+            add_tissue(renderer.scene, p, d.qpos[r1], cutaway, side)
+            device.draw(renderer.scene, m, d, p)
             image = renderer.render()
             background = ~image.any(axis=2)
             image[background] = backdrop[background]
-            frames[n] = overlay.draw(image, overlay_lines(traj, t), t / times[-1])
+            frames[n] = overlay.draw(image, overlay_lines(run, t), t / times[-1] if times[-1] else 1.0)
             if progress is not None:
                 progress(n + 1, len(times))
     return frames
+
+
+def check_output(out: str | Path, fmt: str) -> None:
+    """Refuse, before any work, an output the format cannot be written to."""
+    from cervixmj.parameter import ParameterError
+
+    out = Path(out)
+    if fmt == "frames":
+        if out.exists() and not out.is_dir():
+            raise ParameterError(f"--out {str(out)!r}: --frames writes a folder; this is a file")
+    elif out.suffix.lower() != f".{fmt}":
+        raise ParameterError(f"--out {str(out)!r}: a {fmt.upper()} file must end in .{fmt}")
 
 
 def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:

@@ -20,7 +20,7 @@ import numpy as np
 from SALib.analyze import sobol as sobol_analyze
 from SALib.sample import sobol as sobol_sample
 
-from cervixmj import figures
+from cervixmj import figures, variants
 from cervixmj import params as params_mod
 from cervixmj.control import SCENARIOS
 from cervixmj.outputs import write_table
@@ -37,8 +37,9 @@ def problem_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, dict, d
     if unknown:
         raise ParameterError(f"sensitivity file key {sorted(unknown)[0]!r} is not known")
     model, scenario = cfg.get("model", "full"), cfg.get("scenario", "pin")
-    if model not in ("quarter", "full"):
-        raise ParameterError(f"model = {model!r}: must be 'quarter' or 'full'")
+    if not isinstance(model, str) or model not in variants.REGISTRY:
+        raise ParameterError(f"model = {model!r}: must be one of "
+                             f"{', '.join(repr(m) for m in variants.REGISTRY)}")
     if scenario not in SCENARIOS:
         raise ParameterError(f"scenario = {scenario!r}: must be one of {', '.join(SCENARIOS)}")
     base = dict(cfg.get("base", {}))

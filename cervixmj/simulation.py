@@ -1,155 +1,60 @@
-"""The simulation loop: one induction on a MuJoCo model, controller in the loop.
+"""The simulation loop: inductions on MuJoCo, tissue law and device in the loop.
 
-Each step: set the ramped traction, then let :class:`cervixmj.control.ImplicitLaw` choose
-the spring constants consistent with the rate at the end of the step, re-stepping from the
-saved integration state. Every step is logged (the peaks of K come in the first minutes);
-the trajectory is then sampled on the output grid. A run stops at full dilation, when the
-balloon is expelled (full model), or at ``max_time_h``.
+One loop serves a single induction (:func:`simulate`, on ``mj_step``) and a batch
+(cervixmj/batch.py, on ``mujoco.batch``): it is written across the ``nsim`` inductions an
+engine (cervixmj/engine.py) steps together. Each step: set the ramped traction on the
+device's actuators, save the integration state, let the tissue law choose the spring
+constants (re-stepping from the saved state as it needs), record the step, and check the
+end conditions: the device's (expulsion), full dilation, ``max_time_h``, or a failure.
+Every step is logged (the peaks of K come in the first minutes); the trajectory is then
+sampled on the output grid.
 """
 
 from __future__ import annotations
 
+import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import mujoco
 import numpy as np
 
-from cervixmj import control, kinematics
-from cervixmj.model import Arm, arm_suffixes, build
+from cervixmj import control, devices, kinematics, laws, variants
+from cervixmj.engine import Batched, Single
 from cervixmj.params import Params
-from cervixmj.trajectory import Trajectory, sample_times, summarize
+from cervixmj.trajectory import Trajectory, crossing_time, sample_times, summarize
 
-MODELS = ("quarter", "full")
-#: A contact this deep means the balloon went through a wall within a step (tunnelling).
-TUNNEL_DEPTH_M = 0.0025
+
+def structure_key(p: Params, model: str) -> tuple:
+    """Inductions with equal keys have models of one structure and can share a batch."""
+    return (model, p.device, *devices.get(p.device).structure(p),
+            p.tissue_law, *laws.get(p.tissue_law).structure(p))
 
 
 class Layout:
-    """Where one induction's controlled joints, traction and balloon sit in its compiled
-    model, and its gains: what the loop, the batch and the post-processing (finish) read."""
+    """Where the loop finds things in the compiled models of one structure, and the per-step
+    log's column blocks."""
 
-    def __init__(self, p: Params, scenario: str, model_name: str, model: mujoco.MjModel):
-        if model_name not in MODELS:
-            raise ValueError(f"model {model_name!r}: must be one of {', '.join(MODELS)}")
-        self.p, self.model_name, self.model = p, model_name, model
-        self.g1, self.g2 = control.gains(p, scenario)
-        m = model
-        suffixes = [""] if model_name == "quarter" else arm_suffixes()
-        arms = [Arm.find(m, s) for s in suffixes]
+    def __init__(self, variant: variants.Variant, p: Params, model: mujoco.MjModel):
+        self.variant, self.model = variant, model
+        arms = variant.arms(model)
         self.n_arms = len(arms)
-        self.jnt_r1 = np.array([a.jnt_r1 for a in arms])
-        self.jnt_p1 = np.array([a.jnt_p1 for a in arms])
         self.dof_p1 = np.array([a.p1 for a in arms])
-        # qpos addresses per arm: R1, P1, P2, R2 (all hinge/slide: qpos = dof address)
-        self.qadr = np.array([[a.r1, a.p1, a.p2, a.r2] for a in arms])
-        has_balloon = model_name == "full" and p.traction_mode == "balloon"
-        self.balloon = m.body("balloon").id if has_balloon else -1
-        if has_balloon:
-            self.balloon_qpos = int(m.jnt_qposadr[m.joint("balloon").id])
-            sensor = m.sensor("balloon_contacts")
-            self.contact_data = slice(int(sensor.adr[0]), int(sensor.adr[0] + sensor.dim[0]))
-            self.traction_ids = np.array([m.actuator("traction").id])
-            self.traction_share = 1.0  # the catheter pulls the whole balloon
-        else:
-            names = ["traction"] if model_name == "quarter" else [f"tip_traction{s}" for s in suffixes]
-            self.traction_ids = np.array([m.actuator(n).id for n in names])
-            self.traction_share = 0.25  # each arm carries a quarter
-        self.shared = model_name == "full" and p.controller == "shared"
-        self.n_law = 1 if self.shared or self.n_arms == 1 else self.n_arms
-
-
-class Induction(Layout):
-    """One induction: its compiled model and data, the inputs the controller drives."""
-
-    def __init__(self, p: Params, scenario: str, model: str = "quarter"):
-        super().__init__(p, scenario, model, build(p, model))
-        self.data = mujoco.MjData(self.model)
-        self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        self._saved = np.empty(mujoco.mj_stateSize(self.model, self._spec))
-
-    def set_inputs(self, t_s: float) -> None:
-        total = self.p.traction_total_N * control.ramp(t_s, self.p.traction_ramp_s)
-        self.data.ctrl[self.traction_ids] = self.traction_share * total
-
-    def set_springs(self, e: np.ndarray) -> None:
-        """Springs from the law's e (one per controlled arm, or one shared by all)."""
-        self.model.jnt_stiffness[self.jnt_r1] = self.g1 * e
-        self.model.jnt_stiffness[self.jnt_p1] = self.g2 * e
-
-    def arm_rates_cm_per_h(self) -> np.ndarray:
-        return self.data.qvel[self.dof_p1] * control.M_PER_S_TO_CM_PER_H
-
-    def radius_rates_cm_per_h(self) -> np.ndarray:
-        """The rates the law acts on: per arm, or their mean for a shared controller."""
-        rates = self.arm_rates_cm_per_h()
-        return rates.mean(keepdims=True) if self.shared else rates
-
-    def save(self) -> None:
-        mujoco.mj_getState(self.model, self.data, self._saved, self._spec)
-
-    def probe(self, e: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
-        """Restore the saved state, step once with springs from ``e`` (1 x n, the law's
-        batch of one), return the rates (1 x n)."""
-        mujoco.mj_setState(self.model, self.data, self._saved, self._spec)
-        self.set_springs(e[0])
-        mujoco.mj_step(self.model, self.data)
-        return self.radius_rates_cm_per_h()[None, :]
-
-    def balloon_state(self) -> np.ndarray:
-        """Balloon centre (x, y, z in m) after the step; total normal contact force (N) and
-        deepest penetration (m) of the contacts the step was solved with."""
-        return balloon_state(self.data.qpos[self.balloon_qpos: self.balloon_qpos + 3],
-                             self.data.sensordata[self.contact_data])
-
-
-def balloon_state(xyz: np.ndarray, contacts: np.ndarray) -> np.ndarray:
-    """(x, y, z, force, depth) from the balloon's position and its contact sensor's slots;
-    rows of a batch work too (leading axes are kept)."""
-    slots = contacts.reshape(*contacts.shape[:-1], -1, 5)
-    found = slots[..., 0] > 0
-    force = np.where(found, slots[..., 1], 0.0).sum(axis=-1)
-    depth = np.maximum(np.where(found, -slots[..., 4], 0.0).max(axis=-1), 0.0)
-    return np.concatenate([xyz, force[..., None], depth[..., None]], axis=-1)
-
-
-class _Log:
-    """Preallocated per-step record with named column blocks. ``rows`` may be a view into a
-    batch's shared array (cervixmj.batch fills all inductions' row n at once)."""
-
-    def __init__(self, n_rows: int, widths: dict[str, int], rows: np.ndarray | None = None):
-        self.slices, start = {}, 0
+        # The same addresses as a slice where they are evenly spaced (faster to read).
+        steps = set(np.diff(self.dof_p1).tolist())
+        self.p1_index = (slice(self.dof_p1[0], self.dof_p1[-1] + 1, steps.pop() if steps else 1)
+                         if len(steps) <= 1 else self.dof_p1)
+        self.spring_joints = np.array([[a.jnt_r1, a.jnt_p1] for a in arms])  # K1, K2 per arm
+        self.qadr = np.array([[a.r1, a.p1, a.p2, a.r2] for a in arms])  # qpos = dof address here
+        self.device = devices.get(p.device)
+        self.binding = self.device.bind(model, variant)
+        widths = {"t": 1, "qpos": model.nq, "rate": self.n_arms, "desired": 1,
+                  "k1": self.n_arms, "k2": self.n_arms, "device": len(self.binding.state_names)}
+        self.blocks, start = {}, 0
         for name, width in widths.items():
-            self.slices[name] = slice(start, start + width)
+            self.blocks[name] = slice(start, start + width)
             start += width
-        self.rows = np.zeros((n_rows, start)) if rows is None else rows
-        self.n = 0
-
-    def add(self, **values) -> None:
-        row = self.rows[self.n]
-        for name, value in values.items():
-            row[self.slices[name]] = value  # a shared law's single e fills every arm
-        self.n += 1
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.rows[: self.n, self.slices[name]]
-
-
-def log_widths(sim) -> dict[str, int]:
-    """Column blocks of the per-step record (``sim``: an Induction or a batch member)."""
-    widths = {"t": 1, "qpos": sim.model.nq, "rate": sim.n_arms, "desired": 1, "e": sim.n_arms}
-    if sim.balloon >= 0:
-        widths["balloon"] = 5
-    return widths
-
-
-def new_log(sim, n_rows: int, rows: np.ndarray | None = None) -> _Log:
-    return _Log(n_rows, log_widths(sim), rows)
-
-
-def end_levels(p: Params) -> tuple[float, float]:
-    """(mean qpos[P1] at full dilation, balloon z at expulsion) in metres."""
-    return p.full_dilation_cm / 200.0 - p.initial_opening_m, -p.cervix_length_cm / 100.0
+        self.width = start
 
 
 def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
@@ -157,97 +62,192 @@ def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
     """Run one induction; returns sampled columns and the summary (see trajectory.py).
 
     ``progress``, if given, is called with the simulated time in seconds now and then.
+    A failed run raises its RuntimeError.
     """
-    sim = Induction(p, scenario, model)
-    d, n_arms = sim.data, sim.n_arms
-    law = control.ImplicitLaw(sim.n_law)
-    h = p.timestep_s
-    n_max = int(np.ceil(p.max_time_h * 3600.0 / h - 1e-9))
-    log = new_log(sim, n_max + 1)
-    stop_p1, expelled_z = end_levels(p)
-
-    def record(t: float, desired: float, e: np.ndarray) -> None:
-        log.add(t=t, qpos=d.qpos, rate=sim.arm_rates_cm_per_h(), desired=desired, e=e)
-        if sim.balloon >= 0:
-            log.rows[log.n - 1, log.slices["balloon"]] = sim.balloon_state()
-
-    record(0.0, 0.0, np.zeros(sim.n_law))
-    end_reason = "max_time"
-    tic = time.perf_counter()
-    for n in range(1, n_max + 1):
-        t_next = n * h
-        sim.set_inputs(t_next)
-        sim.save()
-        desired = control.desired_radius_rate_cm_per_h(p, t_next)
-        e, failed = law.solve(sim.probe, desired)
-        if failed[0]:
-            raise no_convergence(t_next, h)
-        record(t_next, desired, e[0])
-        if progress is not None and n % 500 == 0:
-            progress(t_next)
-        state = end_state(d.qpos[sim.dof_p1].sum() / n_arms,
-                          log["balloon"][-1] if sim.balloon >= 0 else None,
-                          t_next, h, stop_p1, expelled_z)
-        if isinstance(state, Exception):
-            raise state
-        if state is not None:
-            end_reason = state
-            break
-    wall = time.perf_counter() - tic
-    return finish(sim, log, scenario, end_reason, wall, law.probes / max(log.n - 1, 1),
-                  int(law.discontinuities[0]))
+    (result,) = run([p], scenario, model, Single, on_time=progress)
+    if isinstance(result, Exception):
+        raise result
+    return result
 
 
-def no_convergence(t_s: float, h: float) -> RuntimeError:
-    return RuntimeError(f"controller did not converge at t = {t_s:.0f} s (timestep_s = {h:g}); "
-                        "use a smaller timestep")
+def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched, *,
+        nthread: int = 0, on_time: Callable[[float], None] | None = None,
+        on_finished: Callable[[int], None] | None = None) -> list[Trajectory | Exception]:
+    """Step inductions of one structure together (see :func:`structure_key`); one
+    Trajectory per parameter set, or the exception it failed with (the others run on).
+
+    ``on_time(t_s)`` is called every 500 steps with the first induction's time;
+    ``on_finished(k)`` each time an induction ends, with how many have.
+    """
+    variant = variants.get(model)
+    compiled = [variant.build(p) for p in params]
+    layout = Layout(variant, params[0], compiled[0])
+    engine = engine_type(compiled) if engine_type is Single else engine_type(compiled, nthread)
+    nsim, blocks, binding = len(params), layout.blocks, layout.binding
+    law = laws.get(params[0].tissue_law).start(params, scenario, layout.n_arms)
+    h = np.array([p.timestep_s for p in params])
+    n_max = [int(np.ceil(p.max_time_h * 3600.0 / p.timestep_s - 1e-9)) for p in params]
+    stop_p1 = [p.full_dilation_cm / 200.0 - p.initial_opening_m for p in params]
+    inputs = _Inputs(params)
+    rows = np.zeros((nsim, max(n_max) + 1, layout.width))  # every induction's per-step log
+    n_rows = np.ones(nsim, dtype=int)
+    results: list[Trajectory | Exception | None] = [None] * nsim
+    end_reason = ["max_time"] * nsim
+    running = np.ones(nsim, dtype=bool)
+
+    dof_p1, joints, to_cm_per_h = layout.p1_index, layout.spring_joints, control.M_PER_S_TO_CM_PER_H
+    b_t, b_q, b_rate, b_des, b_k1, b_k2, b_dev = (blocks[name] for name in (
+        "t", "qpos", "rate", "desired", "k1", "k2", "device"))
+    has_state = b_dev.stop > b_dev.start
+    rates = [np.zeros((nsim, layout.n_arms))]  # the arms' radius rates after the latest step
+
+    def probe(k: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        engine.set_stiffness(joints, k, ids)
+        engine.step(ids)
+        rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h  # every induction's, as it stands now
+        return rates[0]
+
+    def record(n: int, ok: np.ndarray, t: np.ndarray, desired: np.ndarray, k: np.ndarray) -> None:
+        """Row n of every induction's log; only those in ``ok`` count it (the others' rows
+        past their end are scratch)."""
+        row = rows[:, n]
+        row[:, b_t] = t[:, None]
+        row[:, b_q] = engine.qpos
+        row[:, b_rate] = rates[0]
+        row[:, b_des] = desired[:, None]
+        row[:, b_k1] = k[:, :, 0]
+        row[:, b_k2] = k[:, :, 1]
+        if has_state:
+            row[:, b_dev] = binding.state(engine.qpos, engine.sensordata)
+        n_rows[ok] = n + 1
+
+    def stop(i: int, error: Exception | None = None) -> None:
+        running[i] = False
+        results[i] = error if error is not None else finish(
+            layout, params[i], scenario, rows[i, : n_rows[i]], end_reason[i], wall,
+            engine.steps[i] / max(n_rows[i] - 1, 1), int(law.discontinuities[i]))
+        if on_finished is not None:
+            on_finished(sum(r is not None for r in results))
+
+    # The inputs of every step at once: the ramps are functions of time alone.
+    t_steps = np.arange(max(n_max) + 1)[:, None] * h[None, :]
+    traction = binding.share * inputs.traction_N(t_steps)
+    desired_steps = law.desired_cm_per_h(t_steps)
+    record(0, running, t_steps[0], desired_steps[0], np.zeros((nsim, layout.n_arms, 2)))
+    tic, wall, n = time.perf_counter(), 0.0, 0
+    while running.any():
+        n += 1
+        ids = running.copy()
+        t = t_steps[n]
+        engine.ctrl[:, binding.actuators] = traction[n, :, None]
+        engine.save(ids)
+        desired = desired_steps[n]
+        k, failed = law.springs(t, desired, probe, ids)
+        record(n, ids & ~failed, t, desired, k)
+        wall = time.perf_counter() - tic
+        if on_time is not None and n % 500 == 0:
+            on_time(float(t[0]))
+        opening = np.add.reduce(engine.qpos[:, dof_p1], axis=1) / layout.n_arms
+        for i in np.flatnonzero(ids).tolist():
+            if failed[i]:
+                stop(i, RuntimeError(f"controller did not converge at t = {t[i]:.0f} s (timestep_s = "
+                                     f"{h[i]:g}); use a smaller timestep"))
+                continue
+            state = _end_state(float(opening[i]), rows[i, n, b_dev], binding, float(t[i]), params[i],
+                               stop_p1[i])
+            if isinstance(state, Exception):
+                stop(i, state)
+            elif state is not None:
+                end_reason[i] = state
+                stop(i)
+            elif n >= n_max[i]:
+                stop(i)
+    return results  # type: ignore[return-value]
 
 
-def end_state(opening_m: float, balloon: np.ndarray | None, t_s: float, h: float,
-              stop_p1: float, expelled_z: float) -> str | RuntimeError | None:
-    """After a step: "expelled", "full_dilation", the error of a failed run, or None (go on).
+class _Inputs:
+    """The traction's ramp parameters as arrays across inductions (control reads them)."""
 
-    ``opening_m`` is the arms' mean qpos[P1]; ``balloon`` the (x, y, z, force, depth) row."""
-    if not np.isfinite(opening_m):
+    def __init__(self, params: Sequence[Params]):
+        self.traction_total_N = np.array([p.traction_total_N for p in params])
+        self.traction_ramp_s = np.array([p.traction_ramp_s for p in params])
+
+    def traction_N(self, t_s: np.ndarray) -> np.ndarray:
+        return control.traction_N(self, t_s)
+
+
+def _end_state(opening_m: float, device_state: np.ndarray, binding: devices.Binding, t_s: float,
+               p: Params, stop_p1: float) -> str | Exception | None:
+    """After a step: an end reason, the error of a failed run, or None (go on)."""
+    if not math.isfinite(opening_m):
         return RuntimeError(f"simulation diverged at t = {t_s:.0f} s")
-    if balloon is not None:
-        if balloon[4] > TUNNEL_DEPTH_M:
-            return RuntimeError(
-                f"balloon went {100 * balloon[4]:.2f} cm into the cervix wall at t = {t_s:.0f} s: "
-                f"the contact did not hold at timestep_s = {h:g}; use a smaller timestep")
-        if balloon[2] < expelled_z:
-            return "expelled"
+    event = binding.check(device_state, t_s, p)
+    if event is not None:
+        return event
     return "full_dilation" if opening_m >= stop_p1 else None
 
 
-def finish(sim, log: _Log, scenario: str, end_reason: str, wall_s: float,
-           probes_per_step: float, discontinuities: int = 0) -> Trajectory:
+def finish(layout: Layout, p: Params, scenario: str, log: np.ndarray, end_reason: str,
+           wall_s: float, probes_per_step: float, discontinuities: int = 0) -> Trajectory:
     """From one induction's per-step log to its Trajectory (columns, summary, qpos)."""
-    p, model = sim.p, sim.model_name
-    stop_p1, expelled_z = end_levels(p)
-    t_log = log["t"][:, 0]
+    blocks, variant = layout.blocks, layout.variant
+    t_log = log[:, 0]
     end_s = float(t_log[-1])
     if end_reason == "full_dilation":
-        end_s = _crossing_time(t_log, log["qpos"][:, sim.dof_p1].mean(axis=1), stop_p1)
-    elif end_reason == "expelled":
-        end_s = _crossing_time(t_log, -log["balloon"][:, 2], -expelled_z)
+        level = p.full_dilation_cm / 200.0 - p.initial_opening_m
+        end_s = crossing_time(t_log, log[:, blocks["qpos"]][:, layout.dof_p1].mean(axis=1), level)
+    elif end_reason in layout.device.events:
+        end_s = layout.binding.event_time(t_log, log[:, blocks["device"]], p)
     t = sample_times(end_s, p.sample_interval_s)
-    qpos = interpolate_qpos(sim.model, t_log, log["qpos"], t)
-    columns = _columns(sim, log, t, qpos)
-    # Peaks while the balloon is held: the step in which it passes the os is an event
-    # shorter than a step, whose forces depend on the step size (docs/full-model.md).
-    held = slice(0, log.n - 1 if end_reason == "expelled" else log.n)
-    e_all = log["e"][held]
-    summary = summarize(columns, model=model, scenario=scenario, params=p, end_time_s=end_s,
-                        end_reason=end_reason, max_k1=sim.g1 * e_all.max(),
-                        max_k2=sim.g2 * e_all.max(), wall_time_s=wall_s, solver="mujoco")
+    qpos = interpolate_qpos(layout.model, t_log, log[:, blocks["qpos"]], t)
+
+    def at(block: str) -> np.ndarray:
+        values = log[:, blocks[block]]
+        return np.array([np.interp(t, t_log, v) for v in values.T]).reshape(-1, len(t)).T
+
+    q = qpos[:, layout.qadr]  # samples x arms x (R1, P1, P2, R2)
+    theta, p1, p2, theta2 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    k1, k2, rate = at("k1"), at("k2"), at("rate")
+    residual = kinematics.eq4_residual(theta, theta2, p.initial_opening_m + p1, p2,
+                                       p.wall_thickness_m, p.initial_opening_m)
+    dilation = 200.0 * (p.initial_opening_m + p1)
+    columns = {
+        "time_s": t,
+        "dilation_cm": dilation.mean(axis=1),
+        "effacement_cm": 100.0 * p2.mean(axis=1),
+        "dilation_rate_cm_per_h": 2.0 * rate.mean(axis=1),
+        "desired_rate_cm_per_h": 2.0 * at("desired")[:, 0],
+        "k1_Nm_per_rad": k1.mean(axis=1),
+        "k2_N_per_m": k2.mean(axis=1),
+        "traction_N": control.traction_N(p, t),  # the whole catheter pull, in every model
+        "theta_R1_rad": theta.mean(axis=1),
+        # Eq. 4 rows 1-2 (lengths): how far the worst arm's loop is from closed.
+        "closure_error_cm": 100.0 * np.hypot(residual[0], residual[1]).max(axis=1),
+    }
+    if variant.per_arm_outputs:
+        for k in range(layout.n_arms):
+            columns[f"dilation_cm_arm{k}"] = dilation[:, k]
+            columns[f"effacement_cm_arm{k}"] = 100.0 * p2[:, k]
+            columns[f"theta_R1_rad_arm{k}"] = theta[:, k]
+            columns[f"k1_Nm_per_rad_arm{k}"] = k1[:, k]
+            columns[f"k2_N_per_m_arm{k}"] = k2[:, k]
+    columns.update(layout.binding.columns(at("device")))
+    # Peaks while the device is held: the step of its end event is shorter than a step.
+    held = slice(0, len(log) - 1 if end_reason in layout.device.events else len(log))
+    k1_log, k2_log = log[held, blocks["k1"]], log[held, blocks["k2"]]
+    summary = summarize(columns, model=variant.name, scenario=scenario, params=p, end_time_s=end_s,
+                        end_reason=end_reason, max_k1=k1_log.max(), max_k2=k2_log.max(),
+                        wall_time_s=wall_s, solver="mujoco")
     summary["max_closure_error_cm"] = float(columns["closure_error_cm"].max())
     summary["controller_probes_per_step"] = probes_per_step
-    # Steps where the law had no exact solution because the mechanics jumped (control.py).
+    # Steps where the law had no exact solution because the mechanics jumped (laws/).
     summary["controller_discontinuities"] = discontinuities
-    if model == "full":
-        summary.update(_full_summary(sim, log, held, columns, end_reason, end_s))
-    return Trajectory(columns, summary, qpos=qpos)
+    if variant.per_arm_outputs:
+        for k in range(layout.n_arms):
+            summary[f"max_k1_Nm_per_rad_arm{k}"] = float(k1_log[:, k].max())
+            summary[f"max_k2_N_per_m_arm{k}"] = float(k2_log[:, k].max())
+    summary.update(layout.binding.summary(log[:, blocks["device"]], held, columns, end_reason, end_s))
+    return Trajectory(columns, summary, p, qpos=qpos)
 
 
 def interpolate_qpos(model: mujoco.MjModel, times: np.ndarray, qpos: np.ndarray,
@@ -259,73 +259,4 @@ def interpolate_qpos(model: mujoco.MjModel, times: np.ndarray, qpos: np.ndarray,
         if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
             a = model.jnt_qposadr[j] + 3
             out[..., a:a + 4] /= np.linalg.norm(out[..., a:a + 4], axis=-1, keepdims=True)
-    return out
-
-
-def _crossing_time(t: np.ndarray, x: np.ndarray, level: float) -> float:
-    """When ``x`` reached ``level`` within the last step (linear interpolation)."""
-    (t0, t1), (x0, x1) = t[-2:], x[-2:]
-    return float(t0 + (level - x0) / (x1 - x0) * (t1 - t0)) if x1 != x0 else float(t1)
-
-
-def _columns(sim: Induction, log: _Log, t: np.ndarray, qpos: np.ndarray) -> dict[str, np.ndarray]:
-    """Output columns on the grid ``t`` (``qpos``: joint positions already sampled on it);
-    per-arm columns for the full model."""
-    p, t_log = sim.p, log["t"][:, 0]
-
-    def at(block: str) -> np.ndarray:
-        values = log[block]
-        return np.stack([np.interp(t, t_log, values[:, j]) for j in range(values.shape[1])], axis=1)
-
-    q = qpos[:, sim.qadr]  # samples x arms x (R1, P1, P2, R2)
-    theta, p1, p2, theta2 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    e, rate = at("e"), at("rate")
-    residual = kinematics.eq4_residual(theta, theta2, p.initial_opening_m + p1, p2,
-                                       p.wall_thickness_m, p.initial_opening_m)
-    dilation = 200.0 * (p.initial_opening_m + p1)
-    traction = p.traction_total_N * control.ramp(t, p.traction_ramp_s)
-    columns = {
-        "time_s": t,
-        "dilation_cm": dilation.mean(axis=1),
-        "effacement_cm": 100.0 * p2.mean(axis=1),
-        "dilation_rate_cm_per_h": 2.0 * rate.mean(axis=1),
-        "desired_rate_cm_per_h": 2.0 * at("desired")[:, 0],
-        "k1_Nm_per_rad": sim.g1 * e.mean(axis=1),
-        "k2_N_per_m": sim.g2 * e.mean(axis=1),
-        # Per quarter for the quarter model (as Table 1), in total for the full model.
-        "traction_N": traction / 4.0 if sim.model_name == "quarter" else traction,
-        "theta_R1_rad": theta.mean(axis=1),
-        # Eq. 4 rows 1-2 (lengths): how far the worst arm's loop is from closed.
-        "closure_error_cm": 100.0 * np.hypot(residual[0], residual[1]).max(axis=1),
-    }
-    if sim.model_name == "full":
-        for k in range(sim.n_arms):
-            columns[f"dilation_cm_arm{k}"] = dilation[:, k]
-            columns[f"effacement_cm_arm{k}"] = 100.0 * p2[:, k]
-            columns[f"theta_R1_rad_arm{k}"] = theta[:, k]
-            columns[f"k1_Nm_per_rad_arm{k}"] = sim.g1 * e[:, k]
-            columns[f"k2_N_per_m_arm{k}"] = sim.g2 * e[:, k]
-        if sim.balloon >= 0:
-            b = at("balloon")
-            columns.update({"balloon_x_cm": 100 * b[:, 0], "balloon_y_cm": 100 * b[:, 1],
-                            "balloon_z_cm": 100 * b[:, 2], "contact_force_N": b[:, 3],
-                            "penetration_cm": 100 * b[:, 4]})
-    return columns
-
-
-def _full_summary(sim: Induction, log: _Log, held: slice, columns: dict[str, np.ndarray],
-                  end_reason: str, end_s: float) -> dict[str, float | None]:
-    e = log["e"][held]
-    out: dict[str, float | None] = {}
-    for k in range(sim.n_arms):
-        out[f"max_k1_Nm_per_rad_arm{k}"] = float(sim.g1 * e[:, k].max())
-        out[f"max_k2_N_per_m_arm{k}"] = float(sim.g2 * e[:, k].max())
-    expelled = end_reason == "expelled"
-    out["expulsion_time_h"] = end_s / 3600.0 if expelled else None
-    out["dilation_at_expulsion_cm"] = float(columns["dilation_cm"][-1]) if expelled else None
-    if sim.balloon >= 0:
-        b = log["balloon"]
-        out["peak_contact_force_N"] = float(b[held, 3].max())
-        out["max_penetration_cm"] = float(100 * b[:, 4].max())  # at any time, passage included
-        out["final_balloon_z_cm"] = float(100 * b[-1, 2])
     return out

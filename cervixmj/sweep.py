@@ -24,6 +24,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from cervixmj import params as params_mod
+from cervixmj import variants
 from cervixmj.control import SCENARIOS
 from cervixmj.outputs import atomic_write
 from cervixmj.params import ParameterError, Params
@@ -45,8 +46,9 @@ def points_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, list[dic
         raise ParameterError(f"sweep file key {sorted(unknown)[0]!r}: expected model, scenario, "
                              "base, grid or sample")
     model = cfg.get("model", "quarter")
-    if model not in ("quarter", "full"):
-        raise ParameterError(f"sweep model = {model!r}: must be 'quarter' or 'full'")
+    if not isinstance(model, str) or model not in variants.REGISTRY:
+        raise ParameterError(f"sweep model = {model!r}: must be one of "
+                             f"{', '.join(repr(m) for m in variants.REGISTRY)}")
     scenario = cfg.get("scenario", "pin")
     if scenario not in SCENARIOS:
         raise ParameterError(f"sweep scenario = {scenario!r}: must be one of {', '.join(SCENARIOS)}")

@@ -1,4 +1,5 @@
-"""The result of one induction, the same shape whichever solver produced it.
+"""The result of one induction, the same shape whichever solver produced it, and carrying
+what made it: its parameters, model, device, tissue law and scenario.
 
 Columns are 1-D numpy arrays sampled on a common time grid, named with their units.
 Peak spring constants are taken over every solver step, not just the samples, because
@@ -17,11 +18,28 @@ import numpy as np
 class Trajectory:
     columns: dict[str, np.ndarray]
     summary: dict[str, Any]
+    params: Any  # cervixmj.params.Params
     #: MuJoCo joint positions on the same grid (engine runs only), to render or record
     qpos: np.ndarray | None = None
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
+
+    @property
+    def model(self) -> str:
+        return self.summary["model"]
+
+    @property
+    def scenario(self) -> str:
+        return self.summary["scenario"]
+
+    @property
+    def device(self) -> str:
+        return self.summary["device"]
+
+    @property
+    def law(self) -> str:
+        return self.summary["tissue_law"]
 
 
 def plateau_rate_cm_per_h(time_s: np.ndarray, dilation_cm: np.ndarray,
@@ -52,6 +70,8 @@ def summarize(columns: dict[str, np.ndarray], *, model: str, scenario: str, para
     return {
         "model": model,
         "scenario": scenario,
+        "device": params.device,
+        "tissue_law": params.tissue_law,
         "solver": solver,
         "end_time_h": end_time_s / 3600.0,
         "end_reason": end_reason,
@@ -70,3 +90,9 @@ def sample_times(end_time_s: float, interval_s: float) -> np.ndarray:
     """The output grid: every ``interval_s`` from 0, and the end time itself."""
     t = np.arange(0.0, end_time_s, interval_s)
     return np.append(t, end_time_s)
+
+
+def crossing_time(t: np.ndarray, x: np.ndarray, level: float) -> float:
+    """When ``x`` reached ``level`` within the last step (linear interpolation)."""
+    (t0, t1), (x0, x1) = t[-2:], x[-2:]
+    return float(t0 + (level - x0) / (x1 - x0) * (t1 - t0)) if x1 != x0 else float(t1)

@@ -6,7 +6,9 @@
   Frame: x points radially outwards from the canal axis, z points up (against gravity),
   the arm lies in the x-z plane and all hinges turn about -y. SI units (m, kg, s, N).
   This file is the default variant (Table 1); cervixmj/model.py rebuilds any other
-  parameter set from it with mujoco.MjSpec.
+  parameter set from it with mujoco.MjSpec. It is the mechanism only: the traction on P2
+  (Eq. 6, row 2) is the `tip` device, a motor that cervixmj adds with mujoco.MjSpec, and
+  the lights and cameras are in scene_quarter.xml, which includes this file.
 -->
 <mujoco model="cervix_quarter">
   <compiler angle="radian" autolimits="true"/>
@@ -20,13 +22,9 @@
   <option timestep="10" integrator="discrete" gravity="0 0 -9.81" solver="Newton"
           iterations="50" tolerance="1e-12"/>
 
-  <visual>
-    <global offwidth="1280" offheight="720"/>
-  </visual>
-
   <default>
     <!--
-      Inertia regularisation (PHYSICS-NOTES §5, models/README.md): the sliders and R2 carry
+      Inertia regularisation (docs/physics.md §5, models/README.md): the sliders and R2 carry
       no mass in the paper, and the arm's real inertia (1.1e-6 kg m^2) against B1 = 10 N m s/rad
       is a 1e-7 s time constant that no hour-scale step resolves. Armature (reflected inertia,
       no weight) gives each joint the time constant tau = 0.05 s against the arm's damping:
@@ -53,7 +51,6 @@
   </asset>
 
   <worldbody>
-    <light name="top" pos="0 0 0.2" dir="0 0 -1"/>
     <!-- Canal axis: the line the traction pulls along. -->
     <geom name="canal_axis" class="visual" type="cylinder" fromto="0 0 0.01 0 0 -0.04"
           size="0.0005" rgba="0.2 0.2 0.2 0.5"/>
@@ -66,7 +63,7 @@
       <!--
         Link of length l = 2.25 cm (Table 1 wall thickness) pointing to the canal axis.
         Mass: a quarter of the 0.027 kg cervix (main text; Table 1's 0.07 kg is a typo,
-        PHYSICS-NOTES §2), at the link's centre; J_zz = m l^2 / 12 = 2.85e-7 kg m^2 (Eq. 5,
+        docs/physics.md §2), at the link's centre; J_zz = m l^2 / 12 = 2.85e-7 kg m^2 (Eq. 5,
         Table 1's 2.9e-7).
       -->
       <inertial pos="-0.01125 0 0" mass="0.00675" diaginertia="2.84766e-10 2.84766e-7 2.84766e-7"/>
@@ -106,10 +103,4 @@
     <!-- Eq. 4, row 3: sin(theta_R1 + theta_R2) = 0, i.e. theta_R2 = -theta_R1. -->
     <joint name="r2_follows_r1" joint1="R2" joint2="R1" polycoef="0 -1 0 0 0"/>
   </equality>
-
-  <actuator>
-    <!-- Eq. 6, second row: the balloon's traction acts along P2. Table 1: 1.23 N per
-         quarter (0.5 kg x 9.81 / 4); ramped in by the controller. -->
-    <motor name="traction" joint="P2" gear="1" ctrlrange="0 100"/>
-  </actuator>
 </mujoco>

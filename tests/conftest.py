@@ -6,11 +6,11 @@ import pytest
 
 from cervixmj import reference, simulate
 from cervixmj.control import SCENARIOS
-from cervixmj.params import Params
+from cervixmj.params import defaults
 
 
 @pytest.fixture(scope="session")
 def default_runs():
     """{scenario: (mujoco Trajectory, reference Trajectory)} on the paper's defaults."""
-    p = Params()
+    p = defaults("quarter")
     return {s: (simulate(p, s), reference.solve(p, s)) for s in SCENARIOS}

@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from cervixmj import reference, simulate
+from cervixmj import reference, simulate, variants
 from cervixmj.cli import main
-from cervixmj.model import BALLOON_GAP_M, FULL_XML, build
+from cervixmj.devices import rigid_balloon
 from cervixmj.outputs import read_csv
 from cervixmj.params import defaults
 
@@ -30,34 +30,53 @@ def mid(traj):
     return (t > 0.25) & (t < 0.75)
 
 
-def test_xml_loads_alone_and_equals_the_built_default():
-    xml = mujoco.MjModel.from_xml_path(str(FULL_XML))
-    built = build(defaults("full"), "full")
+FULL = variants.get("full")
+
+
+def build(p):
+    return FULL.build(p)
+
+
+def test_xml_files_load_alone_and_equal_the_built_default():
+    """models/cervix_full.xml is the mechanism (the arm written once, replicated four times),
+    models/rigid_balloon.xml the device; built from the default parameters they are the same
+    model as the files say, with the balloon attached."""
+    xml = mujoco.MjModel.from_xml_path(str(FULL.xml))
     names = [xml.joint(i).name for i in range(xml.njnt)]
-    assert names == [f"{j}_{k}" for k in ARMS for j in ("R1", "P1", "P2", "R2")] + ["balloon"]
-    assert xml.nv == 4 * 4 + 6
+    assert names == [f"{j}_{k}" for k in ARMS for j in ("R1", "P1", "P2", "R2")]
+    assert xml.nv == 4 * 4 and xml.nu == 0 and xml.neq == 8
+    tip = build(defaults("full").replace(device="tip"))  # the mechanism plus four motors
     for field in ("dof_armature", "dof_damping", "body_mass", "body_pos", "geom_size", "geom_pos",
-                  "actuator_gear", "geom_condim", "geom_solimp"):
-        np.testing.assert_allclose(getattr(xml, field), getattr(built, field), rtol=1e-5,
+                  "geom_condim", "geom_solimp", "eq_data", "eq_obj1id"):
+        np.testing.assert_allclose(getattr(xml, field), getattr(tip, field), rtol=1e-5,
                                    atol=1e-9, err_msg=field)
+    alone = mujoco.MjModel.from_xml_path(str(rigid_balloon.FRAGMENT_XML))
+    built = build(defaults("full"))
+    assert [built.joint(i).name for i in range(built.njnt)] == names + ["balloon"]
+    assert built.nv == 4 * 4 + 6
+    for attr in ("geom_size", "geom_solref", "geom_solimp", "geom_condim"):
+        np.testing.assert_allclose(getattr(alone, attr)[alone.geom("balloon").id],
+                                   getattr(built, attr)[built.geom("balloon").id], rtol=1e-5)
+    assert alone.body("balloon").mass == pytest.approx(built.body("balloon").mass)
+    np.testing.assert_allclose(alone.body("balloon").pos, built.body("balloon").pos, atol=1e-7)
     assert xml.opt.timestep == built.opt.timestep == 10.0
 
 
 def test_variants_are_built_from_parameters():
-    m = build(defaults("full").replace(balloon_fill_ml=60.0), "full")
+    m = build(defaults("full").replace(balloon_fill_ml=60.0))
     g = m.geom("balloon").id
     assert m.geom_size[g, 0] * 200 == pytest.approx((6 * 60 / np.pi) ** (1 / 3), rel=1e-6)  # 4.86 cm
     assert m.body_mass[m.body("balloon").id] == pytest.approx(0.060)
-    m = build(defaults("full").replace(balloon_shape="ellipsoid", balloon_aspect=2.0), "full")
+    m = build(defaults("full").replace(balloon_shape="ellipsoid", balloon_aspect=2.0))
     g = m.geom("balloon").id
     assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_ELLIPSOID
     assert m.geom_size[g, 2] == pytest.approx(2 * m.geom_size[g, 0])
     assert 4 / 3 * np.pi * m.geom_size[g, 0] ** 2 * m.geom_size[g, 2] == pytest.approx(30e-6)
-    m = build(defaults("full").replace(balloon_friction=0.2, traction_angle_deg=30.0), "full")
+    m = build(defaults("full").replace(balloon_friction=0.2, traction_angle_deg=30.0))
     assert m.geom_condim[m.geom("balloon").id] == 3
     np.testing.assert_allclose(m.actuator_gear[m.actuator("traction").id, :3],
                                [0.5, 0.0, -np.cos(np.radians(30))], atol=1e-12)
-    m = build(defaults("full").replace(traction_mode="tip"), "full")
+    m = build(defaults("full").replace(device="tip"))
     assert "balloon" not in [m.body(i).name for i in range(m.nbody)]
     # Arms never collide with each other: only balloon pairs pass the contype filter.
     walls = [m.geom(f"wall_{k}").id for k in ARMS]
@@ -65,7 +84,7 @@ def test_variants_are_built_from_parameters():
 
 
 def test_tip_traction_reproduces_the_quarter_model():
-    p = defaults("full").replace(traction_mode="tip", max_time_h=7.0)
+    p = defaults("full").replace(device="tip", max_time_h=7.0)
     full = simulate(p, "both", "full")
     ref = reference.solve(p, "both")
     for k in ARMS:
@@ -103,7 +122,7 @@ def test_30ml_balloon_is_expelled_near_its_diameter_in_clinical_range(full_defau
     diameter_cm = (6 * 30 / np.pi) ** (1 / 3)
     # Dilation at expulsion: the balloon's 3.86 cm plus the two 1 mm wall surfaces.
     assert diameter_cm <= s["dilation_at_expulsion_cm"] <= diameter_cm + 0.25
-    assert 3.5 <= s["dilation_at_expulsion_cm"] <= 4.5  # "roughly 4 cm" (PHYSICS-NOTES §7)
+    assert 3.5 <= s["dilation_at_expulsion_cm"] <= 4.5  # "roughly 4 cm" (docs/physics.md §7)
     assert 0.5 <= s["expulsion_time_h"] <= 10.0
 
 
@@ -131,10 +150,10 @@ def test_no_load_opens_nothing():
     traj = run(traction_total_N=0.0, gravity_m_per_s2=0.0)
     assert traj.summary["end_reason"] == "max_time"
     assert np.abs(traj["dilation_cm"]).max() < 1e-6
-    # The balloon starts 10 um inside the closed os (model.BALLOON_GAP_M); the first step
+    # The balloon starts 10 um inside the closed os (rigid_balloon.GAP_M); the first step
     # pushes that out, then nothing moves.
     z = traj["balloon_z_cm"]
-    assert z[1] - z[0] == pytest.approx(-100 * BALLOON_GAP_M, abs=1e-5)
+    assert z[1] - z[0] == pytest.approx(-100 * rigid_balloon.GAP_M, abs=1e-5)
     assert np.abs(z[1:] - z[1]).max() < 1e-6
 
 

@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from cervixmj import kinematics
-from cervixmj.model import QUARTER_XML, Arm
+from cervixmj import kinematics, variants
+from cervixmj.model import Arm
 
 
 @pytest.mark.parametrize("l,s0", [(0.0225, 0.0), (0.03, 0.005)])
@@ -23,7 +23,7 @@ def test_end_state_is_cervix_width_and_full_effacement():
 
 
 def test_xml_loads_on_its_own_with_the_paper_joints():
-    model = mujoco.MjModel.from_xml_path(str(QUARTER_XML))
+    model = mujoco.MjModel.from_xml_path(str(variants.get("quarter").xml))
     assert [model.joint(i).name for i in range(model.njnt)] == ["R1", "P1", "P2", "R2"]
     assert model.nv - 3 == 1  # four coordinates, three closure rows (connect x/z + R2 = -R1)
     assert model.body("arm").mass == pytest.approx(0.027 / 4)

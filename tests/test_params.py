@@ -4,17 +4,25 @@ import math
 
 import pytest
 
-from cervixmj import params, smith2013
+from cervixmj import params
 from cervixmj.cli import main
-from cervixmj.params import ParameterError, Params
+from cervixmj.params import ParameterError, Params, defaults
 
 
-def test_defaults_are_the_papers():
-    p = Params()
-    for name, (value, _source) in smith2013.VALUES.items():
-        assert getattr(p, name) == value
-    assert p.arm_traction_N == pytest.approx(1.226, abs=1e-3)  # Table 1: 1.23 N
-    assert p.arm_mass_kg * p.wall_thickness_m**2 / 12 == pytest.approx(2.9e-7, rel=0.02)
+def test_defaults_are_the_papers_numbers():
+    """Written out from Smith 2013 (Table 1, main text, Results), not from smith2013.py."""
+    p = defaults("quarter")
+    assert (p.wall_thickness_cm, p.initial_opening_cm, p.cervix_mass_kg) == (2.25, 0.0, 0.027)
+    assert (p.pin_damping, p.slide_damping, p.gravity_m_per_s2) == (10.0, 10.0, 9.81)
+    assert (p.pin_gain, p.slide_gain) == (20.0, 1e5)
+    assert p.target_dilation_rate_cm_per_h == 0.692 and p.max_time_h == 7.0
+    assert p.traction_total_N == pytest.approx(0.5 * 9.81)  # a 0.5 kg pull
+    assert p.arm_traction_N == pytest.approx(1.23, abs=5e-3)  # Table 1: 1.23 N per quarter
+    assert p.arm_mass_kg * p.wall_thickness_m**2 / 12 == pytest.approx(2.9e-7, rel=0.02)  # Table 1 J
+    assert p.full_dilation_cm == pytest.approx(4.49)  # the 4.5 cm cervix width, less 0.01 cm
+    assert (p.device, p.tissue_law) == ("tip", "rate_feedback")
+    full = defaults("full")
+    assert (full.device, full.max_time_h, full.balloon_fill_ml) == ("rigid_balloon", 10.0, 30.0)
 
 
 def test_toml_then_set(tmp_path):
@@ -67,9 +75,27 @@ def test_cli_bad_input_exits_2_without_output(tmp_path, capsys, argv):
     assert not out.exists()
 
 
-def test_every_parameter_is_documented_with_range():
+def test_every_parameter_is_documented_with_unit_range_and_owner(capsys):
     rows = params.describe()
     assert {r[0] for r in rows} == set(params.FIELDS)
-    for name, default, allowed, doc in rows:
-        assert doc and allowed.startswith(("in ", "one of")), name
+    for name, default, unit, allowed, owner, doc in rows:
+        assert doc and allowed.startswith(("in ", "one of", "a file")), name
+        assert owner in ("core", "full", "rigid_balloon", "rate_feedback"), name
         assert not (isinstance(default, float) and math.isnan(default))
+        suffix = name.rsplit("_", 1)[-1]
+        if suffix in ("cm", "kg", "s", "h", "N", "mL", "deg", "s2"):  # a unit in the name ...
+            assert unit, name  # ... is said again in the listing
+    units = {r[0]: r[2] for r in rows}
+    assert units["pin_damping"] == "N m s/rad" and units["slide_damping"] == "N s/m"
+    assert units["pin_gain"] == "N m/rad per cm/h" and units["slide_gain"] == "N/m per cm/h"
+    assert main(["params"]) == 0
+    listing = capsys.readouterr().out
+    line = next(ln for ln in listing.splitlines() if ln.startswith("slide_gain "))
+    assert "N/m per cm/h" in line and "[0, 1e+09]" in line
+
+
+def test_device_must_fit_the_model(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", "--model", "quarter", "--set", "device=rigid_balloon", "--out", str(out)]) == 2
+    assert "the quarter model takes 'tip'" in capsys.readouterr().err
+    assert not out.exists()

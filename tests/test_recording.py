@@ -11,7 +11,7 @@ import pytest
 
 from cervixmj import simulate
 from cervixmj.cli import main
-from cervixmj.params import Params, defaults
+from cervixmj.params import defaults
 from cervixmj.recording import record
 
 RERUN = Path(sys.executable).with_name("rerun")
@@ -44,7 +44,7 @@ def induction_times(printed: str, entity: str) -> list[float]:
 def full_rrd(tmp_path_factory):
     p = defaults("full")
     traj = simulate(p, "pin", "full")
-    return record(traj, tmp_path_factory.mktemp("rrd") / "full.rrd", p, "full"), traj
+    return record(traj, tmp_path_factory.mktemp("rrd") / "full.rrd"), traj
 
 
 def test_full_recording_verifies_and_holds_scene_plots_and_text(full_rrd, rerun_env):
@@ -85,5 +85,5 @@ def test_record_refuses_a_reference_trajectory(tmp_path):
     from cervixmj import reference
 
     with pytest.raises(ValueError, match="engine trajectory"):
-        record(reference.solve(Params(max_time_h=0.5)), tmp_path / "x.rrd", Params(), "quarter")
+        record(reference.solve(defaults("quarter").replace(max_time_h=0.5)), tmp_path / "x.rrd")
     assert not (tmp_path / "x.rrd").exists()

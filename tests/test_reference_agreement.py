@@ -8,9 +8,9 @@ within 1 %, peak spring constants within 3 %.
 import numpy as np
 import pytest
 
-from cervixmj import reference, simulate
+from cervixmj import control, reference, simulate
 from cervixmj.control import SCENARIOS
-from cervixmj.params import Params
+from cervixmj.params import defaults
 
 DILATION_CM = 0.02
 END_TIME_REL = 0.01
@@ -23,6 +23,10 @@ OTHER_SETS = {
     "peisner_rate_double_pull": dict(target_dilation_rate_cm_per_h=1.2, traction_total_N=9.81,
                                      max_time_h=5.0),
 }
+
+
+def quarter(**changes):
+    return defaults("quarter").replace(**changes)
 
 
 def assert_agree(engine, ref, label):
@@ -46,24 +50,37 @@ def test_defaults_agree(default_runs):
 
 @pytest.mark.parametrize("name", sorted(OTHER_SETS))
 def test_other_parameter_sets_agree(name):
-    p = Params(**OTHER_SETS[name])
+    p = quarter(**OTHER_SETS[name])
     for scenario in SCENARIOS:
         assert_agree(simulate(p, scenario), reference.solve(p, scenario), f"{name}/{scenario}")
 
 
 def test_agreement_is_not_vacuous():
-    """A wrong model parameter must break agreement: the check can fail."""
-    engine = simulate(Params(traction_total_N=5.5), "pin")
-    ref = reference.solve(Params(), "pin")
+    """A damping the reference does not have must break agreement: the check can fail.
+    (The feedback absorbs small errors: at B1 = 12 instead of 10 the peak K1 moves only 2 %,
+    inside the tolerance; doubled, it moves 9 % and the run no longer ends in time.)"""
+    engine = simulate(quarter(pin_damping=20.0), "pin")
+    ref = reference.solve(quarter(), "pin")
     with pytest.raises(AssertionError):
         assert_agree(engine, ref, "mismatched damping")
+
+
+def test_reference_does_not_share_the_engines_ramp(monkeypatch):
+    """The reference writes the paper's ramp itself: a wrong ramp in the engine's control
+    code (here linear instead of half-cosine) changes the engine only, and agreement fails."""
+    ref = reference.solve(quarter(), "pin")
+    monkeypatch.setattr(control, "ramp", lambda t, d: np.minimum(np.maximum(np.divide(t, d), 0.0), 1.0))
+    engine = simulate(quarter(), "pin")
+    with pytest.raises(AssertionError):
+        assert_agree(engine, ref, "linear ramp in the engine")
+    assert reference.solve(quarter(), "pin").summary["max_k1_Nm_per_rad"] == ref.summary["max_k1_Nm_per_rad"]
 
 
 def test_reference_matches_closed_form_free_opening():
     """No springs, no slide damping, traction on almost at once: theta' = c cos(theta) with
     c = (F + m g / 2) l / B1, whose solution is theta = gd(c t) (Gudermann function)."""
-    p = Params(pin_gain=0.0, slide_gain=0.0, slide_damping=0.0, traction_ramp_s=1e-3,
-               max_time_h=0.2)
+    p = quarter(pin_gain=0.0, slide_gain=0.0, slide_damping=0.0, traction_ramp_s=1e-3,
+                max_time_h=0.2)
     ref = reference.solve(p, "both")
     c = (p.arm_traction_N + p.arm_mass_kg * p.gravity_m_per_s2 / 2) * p.wall_thickness_m / p.pin_damping
     t = ref["time_s"]

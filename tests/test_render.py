@@ -80,12 +80,10 @@ def test_overlay_lines_tell_time_dilation_and_balloon_state():
 def test_each_camera_and_the_quarter_model_render(camera):
     p = defaults("full")
     traj = simulate(p.replace(max_time_h=1.0), "pin", "full")
-    frames = render.render_frames(traj, p, "full", seconds=0.5, fps=4, size=(160, 120),
-                                  camera_name=camera)
+    frames = render.render_frames(traj, seconds=0.5, fps=4, size=(160, 120), camera_name=camera)
     assert frames.shape == (2, 120, 160, 3) and frames.std() > 5
     q = simulate(defaults("quarter").replace(max_time_h=1.0), "pin")
-    quarter = render.render_frames(q, defaults("quarter"), "quarter", seconds=0.5, fps=4,
-                                   size=(160, 120), camera_name=camera)
+    quarter = render.render_frames(q, seconds=0.5, fps=4, size=(160, 120), camera_name=camera)
     assert quarter.shape == (2, 120, 160, 3) and quarter.std() > 5
 
 

@@ -32,15 +32,13 @@ def test_batched_quarter_inductions_match_single_runs():
     params = [defaults("quarter").replace(traction_total_N=f, max_time_h=3.0) for f in (3.0, 4.905, 8.0)]
     for p, run_ in zip(params, simulate_many(params, "both", "quarter")):
         assert same(run_, simulate_many([p], "both", "quarter")[0])
-        alone = simulate(p, "both")  # its law runs the one-arm secant in plain floats
-        np.testing.assert_allclose(run_["dilation_cm"], alone["dilation_cm"], atol=1e-6)
-        assert run_.summary["max_k1_Nm_per_rad"] == pytest.approx(alone.summary["max_k1_Nm_per_rad"],
-                                                                  rel=1e-4)
+        # alone, the law runs its one-arm secant in plain floats: the same iteration
+        assert same(run_, simulate(p, "both"))
 
 
 def test_mixed_structures_are_grouped_and_failures_stay_per_induction():
     params = [defaults("full"),
-              defaults("full").replace(traction_mode="tip"),
+              defaults("full").replace(device="tip"),
               defaults("full").replace(timestep_s=60.0, traction_angle_deg=45.0),  # no convergence
               defaults("full").replace(timestep_s=45.0, traction_total_N=50.0)]  # tunnels
     out = simulate_many(params, "pin", "full")

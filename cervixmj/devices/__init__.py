@@ -1,0 +1,114 @@
+"""Devices: what pushes on the cervix. Chosen by the parameter ``device``, looked up here.
+
+A device owns everything about itself: its parameters and their checks, its MJCF fragment
+(added to the model's MjSpec), where its actuators and sensors are in a compiled model, its
+per-step state (position, contact force, penetration), its end condition (expulsion), its
+output columns and summary fields, and how it is drawn in a video and a recording. The
+loop, the outputs, render.py and recording.py only call the methods below. To add one,
+write a module with a :class:`Device` subclass and add one line to ``REGISTRY``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from cervixmj.parameter import Param, ParameterError
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from cervixmj.params import Params
+    from cervixmj.trajectory import Trajectory
+    from cervixmj.variants import Variant
+
+
+class Binding:
+    """A device in one compiled model: which actuators carry the traction, and its state.
+
+    ``actuators`` get ``share`` x the whole (ramped) catheter traction each. ``state_names``
+    are the per-step state values :meth:`state` returns (SI units), logged every step.
+    """
+
+    actuators: np.ndarray
+    share: float
+    state_names: tuple[str, ...] = ()
+
+    def state(self, qpos: np.ndarray, sensordata: np.ndarray) -> np.ndarray:
+        """Per-step state (nsim x len(state_names)) from rows of qpos and sensordata."""
+        return np.zeros((qpos.shape[0], 0))
+
+    def check(self, state: np.ndarray, t_s: float, p: Params) -> str | Exception | None:
+        """After a step: an end event's name (e.g. "expelled"), a failure, or None."""
+        return None
+
+    def event_time(self, t_s: np.ndarray, state: np.ndarray, p: Params) -> float:
+        """When, within the last step, the end event of :meth:`check` happened."""
+        return float(t_s[-1])
+
+    def columns(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        """Output columns from the state sampled on the output grid (samples x width)."""
+        return {}
+
+    def summary(self, state: np.ndarray, held: slice, columns: dict[str, np.ndarray],
+                end_reason: str, end_s: float) -> dict[str, Any]:
+        """Summary fields from the per-step state; ``held``: the steps before any end event."""
+        return {}
+
+
+class Device(ABC):
+    name: str = ""
+    parameters: tuple[Param, ...] = ()
+    #: end events of this device (end_reason values besides full_dilation and max_time)
+    events: tuple[str, ...] = ()
+    #: rerun time-series panels this device adds (entity folder -> columns)
+    series: dict[str, list[str]] = {}
+
+    def check(self, p: Params) -> None:
+        """Raise ParameterError for values this device cannot use."""
+        return None  # nothing by default
+
+    def structure(self, p: Params) -> tuple:
+        """Values that change the compiled model's structure (batches need them equal)."""
+        return ()
+
+    @abstractmethod
+    def attach(self, spec: mujoco.MjSpec, p: Params, variant: Variant) -> None:
+        """Add this device's bodies, actuators and sensors to ``spec``."""
+
+    @abstractmethod
+    def bind(self, model: mujoco.MjModel, variant: Variant) -> Binding:
+        """Where this device sits in a compiled model."""
+
+    def draw(self, scene: mujoco.MjvScene, model: mujoco.MjModel, data: mujoco.MjData,
+             p: Params) -> None:
+        """Add what the simulated model does not show to a video frame's scene."""
+        return None  # nothing by default
+
+    def record(self, rec: Any, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Log this device's 3-D state at the current time of a rerun recording."""
+        return None  # nothing by default
+
+    def overlay(self, run: Trajectory, t_s: float) -> str | None:
+        """One line of the video's read-out, or None."""
+        return None
+
+
+from cervixmj.devices import rigid_balloon, tip  # noqa: E402
+
+REGISTRY: dict[str, Device] = {
+    "rigid_balloon": rigid_balloon.DEVICE,
+    "tip": tip.DEVICE,
+}
+
+
+def get(name: str) -> Device:
+    if name not in REGISTRY:
+        raise ParameterError(f"device {name!r}: must be one of {', '.join(REGISTRY)}")
+    return REGISTRY[name]
+
+
+def parameters() -> list[Param]:
+    return [s for d in REGISTRY.values() for s in d.parameters]

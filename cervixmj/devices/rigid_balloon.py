@@ -1,0 +1,170 @@
+"""A rigid Foley balloon of water, pulled by the catheter, pushing the arms only through
+contact, and expelled once its centre passes the outer end of the canal.
+
+Its MJCF fragment is models/rigid_balloon.xml (loads on its own: the default 30 mL
+sphere); :meth:`RigidBalloon.attach` adds it to the full model through MjSpec, sized from
+the fill volume, and adds the catheter's traction motor. Contact numerics and measured
+limits: docs/full-model.md.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import mujoco
+import numpy as np
+
+from cervixmj.devices import Binding, Device
+from cervixmj.drawing import add_capsule
+from cervixmj.model import MODELS_DIR, attach_fragment
+from cervixmj.parameter import Bounds, param
+from cervixmj.trajectory import crossing_time
+
+if TYPE_CHECKING:
+    from cervixmj.params import Params
+    from cervixmj.trajectory import Trajectory
+    from cervixmj.variants import Variant
+
+FRAGMENT_XML = MODELS_DIR / "rigid_balloon.xml"
+#: The balloon starts resting on the closed inner os, 10 um into it, so that its contacts
+#: exist from the first step (a 10 s step from rest would otherwise carry it through).
+GAP_M = -1e-5
+#: A contact this deep means the balloon went through a wall within a step (tunnelling).
+TUNNEL_DEPTH_M = 0.0025
+OWNER = "rigid_balloon"
+COLOR = (242, 217, 77)
+
+
+def semi_axes_m(p: Params) -> tuple[float, float]:
+    """(radial, axial) semi-axes of a balloon holding ``balloon_fill_ml`` of water."""
+    aspect = 1.0 if p.balloon_shape == "sphere" else p.balloon_aspect
+    radial_cm = (3.0 * p.balloon_fill_ml / (4.0 * math.pi * aspect)) ** (1.0 / 3.0)
+    return radial_cm / 100.0, aspect * radial_cm / 100.0
+
+
+def mass_kg(p: Params) -> float:
+    return p.balloon_fill_ml * 1e-3  # water, 1 g/mL
+
+
+class _BalloonBinding(Binding):
+    state_names = ("x_m", "y_m", "z_m", "contact_force_N", "penetration_m")
+
+    def __init__(self, model: mujoco.MjModel):
+        self.actuators = np.array([model.actuator("traction").id])
+        self.share = 1.0  # the catheter pulls the whole balloon
+        self.qpos = int(model.jnt_qposadr[model.joint("balloon").id])
+        sensor = model.sensor("balloon_contacts")
+        self.contacts = slice(int(sensor.adr[0]), int(sensor.adr[0] + sensor.dim[0]))
+
+    def state(self, qpos: np.ndarray, sensordata: np.ndarray) -> np.ndarray:
+        """Balloon centre (m) after the step; total normal contact force (N) and deepest
+        penetration (m) of the contacts the step was solved with."""
+        slots = sensordata[:, self.contacts].reshape(qpos.shape[0], -1, 5)  # found, force(3), dist
+        found = slots[..., 0] > 0
+        force = np.where(found, slots[..., 1], 0.0).sum(axis=-1)
+        depth = np.maximum(np.where(found, -slots[..., 4], 0.0).max(axis=-1), 0.0)
+        return np.concatenate([qpos[:, self.qpos:self.qpos + 3], force[:, None], depth[:, None]], axis=1)
+
+    def check(self, state: np.ndarray, t_s: float, p: Params) -> str | Exception | None:
+        if state[4] > TUNNEL_DEPTH_M:
+            return RuntimeError(
+                f"balloon went {100 * state[4]:.2f} cm into the cervix wall at t = {t_s:.0f} s: "
+                f"the contact did not hold at timestep_s = {p.timestep_s:g}; use a smaller timestep")
+        return "expelled" if state[2] < -p.cervix_length_cm / 100.0 else None
+
+    def event_time(self, t_s: np.ndarray, state: np.ndarray, p: Params) -> float:
+        return crossing_time(t_s, -state[:, 2], p.cervix_length_cm / 100.0)
+
+    def columns(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        return {"balloon_x_cm": 100 * state[:, 0], "balloon_y_cm": 100 * state[:, 1],
+                "balloon_z_cm": 100 * state[:, 2], "contact_force_N": state[:, 3],
+                "penetration_cm": 100 * state[:, 4]}
+
+    def summary(self, state: np.ndarray, held: slice, columns: dict[str, np.ndarray],
+                end_reason: str, end_s: float) -> dict[str, Any]:
+        expelled = end_reason == "expelled"
+        return {
+            "expulsion_time_h": end_s / 3600.0 if expelled else None,
+            "dilation_at_expulsion_cm": float(columns["dilation_cm"][-1]) if expelled else None,
+            # While the balloon is held: the step in which it passes the os is an event
+            # shorter than a step, whose forces depend on the step size (docs/full-model.md).
+            "peak_contact_force_N": float(state[held, 3].max()),
+            "max_penetration_cm": float(100 * state[:, 4].max()),  # passage included
+            "final_balloon_z_cm": float(100 * state[-1, 2]),
+        }
+
+
+class RigidBalloon(Device):
+    name = "rigid_balloon"
+    events = ("expelled",)
+    series = {"plots/balloon_z_cm": ["balloon_z_cm"], "plots/contact_force_N": ["contact_force_N"]}
+    parameters = (
+        param("balloon_shape", "sphere", "", "balloon geometry", Bounds(choices=("sphere", "ellipsoid")),
+              OWNER),
+        param("balloon_fill_ml", 30.0, "mL", "water in the balloon: sets size and mass "
+              "(30 mL -> 3.86 cm sphere)", Bounds(1.0, 200.0), OWNER),
+        param("balloon_aspect", 1.0, "", "ellipsoid axial/radial semi-axis ratio (1 = sphere)",
+              Bounds(0.0, 10.0, True), OWNER),
+        param("balloon_friction", 0.0, "", "Coulomb friction between balloon and tissue (0 = "
+              "frictionless; above 0.3 MuJoCo's convex friction lifts the sliding balloon off "
+              "the wall, docs/full-model.md)", Bounds(0.0, 0.3), OWNER),
+        param("traction_angle_deg", 0.0, "deg", "tilt of the catheter's pull off the canal axis, "
+              "towards arm 0", Bounds(-45.0, 45.0), OWNER),
+    )
+
+    def attach(self, spec: mujoco.MjSpec, p: Params, variant: Variant) -> None:
+        attach_fragment(spec, FRAGMENT_XML)
+        radial, axial = semi_axes_m(p)
+        geom = spec.geom("balloon")
+        if p.balloon_shape == "sphere":
+            geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
+            geom.size = [radial, 0.0, 0.0]
+        else:
+            geom.type = mujoco.mjtGeom.mjGEOM_ELLIPSOID
+            geom.size = [radial, radial, axial]
+        geom.mass = mass_kg(p)
+        if p.balloon_friction > 0.0:
+            geom.condim = 3
+            geom.friction = [p.balloon_friction, 0.0, 0.0]
+        spec.body("balloon").pos = [0.0, 0.0, axial + p.arm_radius_cm / 100.0 + GAP_M]
+        angle = np.radians(p.traction_angle_deg)
+        # The catheter's pull, in the frame of the site where it leaves the canal.
+        spec.add_actuator(name="traction", target="balloon_center", trntype=mujoco.mjtTrn.mjTRN_SITE,
+                          refsite="catheter", gear=[np.sin(angle), 0.0, -np.cos(angle), 0.0, 0.0, 0.0],
+                          ctrlrange=[0.0, 100.0])
+
+    def bind(self, model: mujoco.MjModel, variant: Variant) -> Binding:
+        return _BalloonBinding(model)
+
+    def draw(self, scene: mujoco.MjvScene, model: mujoco.MjModel, data: mujoco.MjData,
+             p: Params) -> None:
+        """The catheter shaft, from the balloon down through the canal and out of it."""
+        end = np.array([0.0, 0.0, -p.cervix_length_cm / 100.0 - 0.02])
+        add_capsule(scene, data.xpos[model.body("balloon").id], end, 0.0012,
+                    np.array([0.92, 0.92, 0.88, 1.0], np.float32))
+
+    def record(self, rec: Any, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        import rerun as rr
+
+        g = model.geom("balloon").id
+        size = model.geom_size[g]
+        half = size[[0, 0, 0]] if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE else size
+        w, x, y, z = data.xquat[model.geom_bodyid[g]]
+        rec.log("scene/balloon", rr.Ellipsoids3D(
+            centers=[data.geom_xpos[g]], half_sizes=[half], quaternions=[[x, y, z, w]],
+            colors=[COLOR], fill_mode=rr.components.FillMode.Solid))
+
+    def overlay(self, run: Trajectory, t_s: float) -> str | None:
+        cols = run.columns
+        z0, z = cols["balloon_z_cm"][0], float(np.interp(t_s, cols["time_s"], cols["balloon_z_cm"]))
+        expelled = run.summary.get("expulsion_time_h")
+        if expelled is not None and t_s >= expelled * 3600.0 - 1e-6:
+            minutes = int(round(expelled * 60.0))
+            return f"Balloon expelled at {minutes // 60}:{minutes % 60:02d}"
+        if z0 - z > 0.5:
+            return f"Balloon descending: {z0 - z:3.1f} cm below the start"
+        return "Balloon pressing on the inner os"
+
+
+DEVICE = RigidBalloon()

@@ -1,0 +1,77 @@
+"""Two ways to step MuJoCo under the one simulation loop (cervixmj/simulation.py).
+
+:class:`Single` steps one induction with ``mj_step`` on its MjData; :class:`Batched`
+steps many with ``mujoco.batch`` (one compiled model per induction, MuJoCo's thread pool,
+the GIL released). Both expose the same rows-of-inductions view (``qpos``, ``qvel``,
+``ctrl``, ``sensordata``: nsim x size) and the same three verbs: ``save(ids)`` the
+integration state, ``step(ids)`` from the saved state, and ``set_stiffness(joints, values,
+ids)`` (``values[i]`` of induction i for the joint ids ``joints``, of the same shape). An induction
+steps the same arithmetic in both, so its result does not depend on the engine
+(tests/test_sweep.py holds them bit-identical).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+class Single:
+    """One induction on its own MjData."""
+
+    nsim = 1
+
+    def __init__(self, models: Sequence[mujoco.MjModel]):
+        (self.model,) = models
+        self.data = mujoco.MjData(self.model)
+        self.qpos, self.qvel = self.data.qpos[None, :], self.data.qvel[None, :]
+        self.ctrl, self.sensordata = self.data.ctrl[None, :], self.data.sensordata[None, :]
+        self._saved = np.empty(mujoco.mj_stateSize(self.model, _STATE))
+        self._stiffness = self.model.jnt_stiffness
+        self.steps = np.zeros(1, dtype=int)  # steps taken, probes included
+
+    def save(self, ids: np.ndarray) -> None:
+        mujoco.mj_getState(self.model, self.data, self._saved, _STATE)
+
+    def step(self, ids: np.ndarray) -> None:
+        mujoco.mj_setState(self.model, self.data, self._saved, _STATE)
+        mujoco.mj_step(self.model, self.data)
+        self.steps[0] += 1
+
+    def set_stiffness(self, joints: np.ndarray, values: np.ndarray, ids: np.ndarray) -> None:
+        self._stiffness[joints] = values[0]
+
+
+class Batched:
+    """Inductions of one model structure, one compiled model each, on ``mujoco.batch``."""
+
+    def __init__(self, models: Sequence[mujoco.MjModel], nthread: int = 0):
+        from mujoco import batch as mjbatch
+
+        self.nsim = len(models)
+        self.batch = mjbatch.Batch(models[0], self.nsim, nthread=nthread)
+        self.batch.set_models(list(models))
+        self.batch.reset()
+        self.qpos, self.qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
+        self.ctrl, self.sensordata = self.batch.bind("ctrl"), self.batch.bind("sensordata")
+        self.ctrl[:] = 0.0
+        self._saved = self.batch.state.copy()
+        self._stiffness = [m.jnt_stiffness for m in models]
+        self.steps = np.zeros(self.nsim, dtype=int)  # steps taken per induction, probes included
+
+    def save(self, ids: np.ndarray) -> None:
+        self._saved[ids] = self.batch.state[ids]
+
+    def step(self, ids: np.ndarray) -> None:
+        state = self.batch.state
+        state[ids] = self._saved[ids]
+        self.batch.step(ids)
+        self.steps[ids] += 1
+
+    def set_stiffness(self, joints: np.ndarray, values: np.ndarray, ids: np.ndarray) -> None:
+        for i in np.nonzero(ids)[0]:
+            self._stiffness[i][joints] = values[i]

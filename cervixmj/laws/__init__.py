@@ -1,0 +1,82 @@
+"""Tissue laws: what sets the spring constants K1 (at R1) and K2 (at P1) every step.
+
+A law is chosen by the parameter ``tissue_law`` and looked up here by name; the loop
+(cervixmj/simulation.py) never asks which one it runs. To add one, write a module with a
+:class:`TissueLaw` subclass and add one line to ``REGISTRY`` (docs/architecture.md).
+
+Contract, vectorised over the ``nsim`` inductions a loop steps together:
+``start(params, scenario, n_arms)`` returns a :class:`LawRun`; each step the loop has set
+the inputs and saved the state, and calls ``springs(t, desired, probe, ids)`` with the
+set point ``desired_cm_per_h(t)`` gave. ``probe(k, ids)``
+restores the saved state of the inductions ``ids``, sets their springs from ``k``
+(nsim x n_arms x 2: K1 [N m/rad], K2 [N/m]), steps them once and returns every
+induction's per-arm radius rates in cm/h (nsim x n_arms). ``springs`` returns the
+constants of the step it accepted and which inductions failed; on return the engine must
+hold, for every induction in ``ids``, the step taken with the returned ``k``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from cervixmj.parameter import Param, ParameterError
+
+if TYPE_CHECKING:
+    from cervixmj.params import Params
+
+Probe = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+class LawRun(ABC):
+    """A law stepping ``nsim`` inductions of one structure."""
+
+    def __init__(self, nsim: int):
+        self.nsim = nsim
+        self.discontinuities = np.zeros(nsim, dtype=int)  # steps with no exact solution
+
+    @abstractmethod
+    def desired_cm_per_h(self, t_s: np.ndarray) -> np.ndarray:
+        """The desired radius rate per induction (NaN where the law has no set point)."""
+
+    @abstractmethod
+    def springs(self, t_s: np.ndarray, desired: np.ndarray, probe: Probe, ids: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """(k: nsim x n_arms x 2, failed: nsim) for the step ending at ``t_s``."""
+
+
+class TissueLaw(ABC):
+    name: str = ""
+    parameters: tuple[Param, ...] = ()
+
+    def check(self, p: Params) -> None:
+        """Raise ParameterError for values this law cannot use (called on every Params)."""
+        return None  # nothing by default
+
+    def structure(self, p: Params) -> tuple:
+        """Values that must be equal for inductions to share one batch."""
+        return ()
+
+    @abstractmethod
+    def start(self, params: Sequence[Params], scenario: str, n_arms: int) -> LawRun:
+        """A run of this law over inductions of one structure."""
+
+
+from cervixmj.laws import rate_feedback  # noqa: E402
+
+REGISTRY: dict[str, TissueLaw] = {
+    "rate_feedback": rate_feedback.LAW,
+}
+
+
+def get(name: str) -> TissueLaw:
+    if name not in REGISTRY:
+        raise ParameterError(f"tissue_law {name!r}: must be one of {', '.join(REGISTRY)}")
+    return REGISTRY[name]
+
+
+def parameters() -> list[Param]:
+    return [s for law in REGISTRY.values() for s in law.parameters]

@@ -1,0 +1,79 @@
+"""How one parameter is declared: default, unit, meaning, allowed values.
+
+Core parameters (params.py), devices (cervixmj/devices/) and tissue laws (cervixmj/laws/)
+declare theirs with :func:`param`; :class:`cervixmj.params.Params` gathers them all into
+one flat, validated set, so that a new device or law brings its own parameters without
+editing params.py, and sweeps vary any of them by name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+
+class ParameterError(ValueError):
+    """A parameter value, name or file the model cannot use."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Bounds:
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False  # True: value must be > lo rather than >= lo
+    choices: tuple[str, ...] = ()
+    text: bool = False  # any string (a file path); checked by its owner
+
+    def describe(self) -> str:
+        if self.text:
+            return "a file path"
+        if self.choices:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        left = "(" if self.lo_open else "["
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        return f"in {left}{lo}, {hi}]"
+
+    def admits(self, value: Any) -> bool:
+        if self.choices:
+            return value in self.choices
+        if self.lo is not None and (value < self.lo or (self.lo_open and value == self.lo)):
+            return False
+        return self.hi is None or value <= self.hi
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One parameter: its name carries the unit where it has one; ``unit`` says it again
+    for the listing (`cervixmj params`), ``owner`` says who reads it."""
+
+    name: str
+    default: Any
+    unit: str
+    doc: str
+    bounds: Bounds
+    owner: str = "core"
+
+    def check(self, value: Any) -> None:
+        b = self.bounds
+        if b.text:
+            if not isinstance(value, str):
+                raise ParameterError(f"parameter {self.name} = {value!r}: must be {b.describe()}")
+            return
+        if b.choices:
+            if not isinstance(value, str) or not b.admits(value):
+                raise ParameterError(f"parameter {self.name} = {value!r}: must be {b.describe()}")
+            return
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f"parameter {self.name} = {value!r}: must be a number {b.describe()}")
+        if not math.isfinite(value) or not b.admits(value):
+            raise ParameterError(f"parameter {self.name} = {value!r}: must be {b.describe()}")
+
+
+def param(name: str, default: Any, unit: str, doc: str, bounds: Bounds, owner: str = "core") -> Param:
+    return Param(name, default, unit, doc, bounds, owner)
+
+
+POSITIVE = Bounds(0.0, None, lo_open=True)
+NON_NEGATIVE = Bounds(0.0, None)

@@ -1,0 +1,128 @@
+"""Model variants: each entry declares its MJCF, how it is built, where its arms are, which
+devices fit it, its parameters and defaults, and which outputs it adds.
+
+The rest of the package reads the entry (``variants.get(name)``) and never branches on a
+variant's name. ``quarter`` is the paper's model (one arm, the traction at the inner os);
+``full`` puts four quarter arms around the canal, with a balloon in it by default. To add
+a variant, write its MJCF (and a scene file including it) and one entry in ``REGISTRY``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import mujoco
+import numpy as np
+
+from cervixmj import devices
+from cervixmj.model import MODELS_DIR, Arm, apply_arm, apply_options, compile_spec
+from cervixmj.parameter import Bounds, Param, ParameterError, param
+
+if TYPE_CHECKING:
+    from cervixmj.params import Params
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    name: str
+    description: str
+    xml: Path  # the mechanism; loads on its own
+    scene_xml: Path  # includes ``xml``; adds lights and cameras for rendering
+    arm_suffixes: tuple[str, ...]  # joint/body name suffix of each arm
+    arm_azimuth_deg: tuple[float, ...]  # where each arm stands around the canal
+    devices: tuple[str, ...]  # the devices that fit; the first is the default
+    defaults: Mapping[str, Any]  # parameter defaults that differ from the shared ones
+    customize: Callable[[mujoco.MjSpec, Params], None]  # variant-only MjSpec edits
+    parameters: tuple[Param, ...] = ()
+    per_arm_outputs: bool = False  # add _armK columns and summary fields
+
+    @property
+    def n_arms(self) -> int:
+        return len(self.arm_suffixes)
+
+    def check(self, p: Params) -> None:
+        if p.device not in self.devices:
+            raise ParameterError(f"parameter device = {p.device!r}: the {self.name} model takes "
+                                 f"{', '.join(repr(d) for d in self.devices)}")
+
+    def spec(self, p: Params, scene: bool = False) -> mujoco.MjSpec:
+        """The MjSpec of parameter set ``p`` with its device; ``scene`` adds lights and cameras."""
+        self.check(p)
+        spec = mujoco.MjSpec.from_file(str(self.scene_xml if scene else self.xml))
+        for suffix in self.arm_suffixes:
+            apply_arm(spec, p, suffix)
+        apply_options(spec, p)
+        self.customize(spec, p)
+        devices.get(p.device).attach(spec, p, self)
+        return spec
+
+    def build(self, p: Params) -> mujoco.MjModel:
+        return compile_spec(self.spec(p))
+
+    def arms(self, model: mujoco.MjModel) -> list[Arm]:
+        return [Arm.find(model, s) for s in self.arm_suffixes]
+
+
+# --- full: four arms, canal-wall plates and the lower uterine segment -------------------
+WALL_HALF_WIDTH = 1.1  # x l: each arm's contact plate reaches past its neighbours' edges
+UTERUS_INCLINE_DEG = 60.0  # lower uterine segment plates, from the horizontal
+FULL_SUFFIXES = tuple(f"_{k}" for k in range(4))
+
+
+def _place_uterus(geom, anchor_radius: float) -> None:
+    """Put a lower-uterine-segment plate's inner face on the line rising from the anchor."""
+    phi = np.radians(UTERUS_INCLINE_DEG)
+    half_length, _, half_thickness = geom.size
+    up = np.array([np.cos(phi), 0.0, np.sin(phi)])  # along the plate, away from the os
+    inward = np.array([-np.sin(phi), 0.0, np.cos(phi)])  # its face normal, towards the balloon
+    geom.pos = np.array([anchor_radius, 0.0, 0.0]) + half_length * up - half_thickness * inward
+
+
+def _customize_full(spec: mujoco.MjSpec, p: Params) -> None:
+    l = p.wall_thickness_m
+    for suffix in FULL_SUFFIXES:
+        wall = spec.geom("wall" + suffix)
+        wall.pos = [-l / 2.0, 0.0, 0.0]
+        wall.size = [l / 2.0, WALL_HALF_WIDTH * l, p.arm_radius_cm / 100.0]
+        _place_uterus(spec.geom("uterus" + suffix), anchor_radius=l + p.initial_opening_m)
+    spec.geom("canal_axis").fromto[5] = -p.cervix_length_cm / 100.0
+    for name in ("external_os", "catheter"):
+        spec.site(name).pos[2] = -p.cervix_length_cm / 100.0
+
+
+def _nothing(spec: mujoco.MjSpec, p: Params) -> None:
+    """The quarter model needs nothing beyond the shared arm and options."""
+
+
+REGISTRY: dict[str, Variant] = {
+    "quarter": Variant(
+        name="quarter", description="the paper's model: one quarter arm, traction at the inner os",
+        xml=MODELS_DIR / "cervix_quarter.xml", scene_xml=MODELS_DIR / "scene_quarter.xml",
+        arm_suffixes=("",), arm_azimuth_deg=(0.0,), devices=("tip",), defaults={"device": "tip"},
+        customize=_nothing),
+    "full": Variant(
+        name="full", description="four quarter arms around the canal, a device in it",
+        xml=MODELS_DIR / "cervix_full.xml", scene_xml=MODELS_DIR / "scene_full.xml",
+        arm_suffixes=FULL_SUFFIXES, arm_azimuth_deg=(0.0, 90.0, 180.0, 270.0),
+        devices=("rigid_balloon", "tip"), defaults={"device": "rigid_balloon", "max_time_h": 10.0},
+        customize=_customize_full, per_arm_outputs=True,
+        parameters=(
+            param("cervix_length_cm", 2.25, "cm", "canal length: the balloon is expelled once its "
+                  "centre passes this depth", Bounds(0.0, 10.0, True), "full"),
+            param("arm_radius_cm", 0.1, "cm", "half-thickness of each arm's contact plate (the "
+                  "canal wall)", Bounds(0.0, 1.0, True), "full"),
+        )),
+}
+
+
+def get(name: str) -> Variant:
+    if name not in REGISTRY:
+        raise ParameterError(f"model {name!r}: must be one of {', '.join(REGISTRY)}")
+    return REGISTRY[name]
+
+
+def parameters() -> list[Param]:
+    return [s for v in REGISTRY.values() for s in v.parameters]
