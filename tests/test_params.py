@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from cervixmj import params
+from cervixmj import devices, laws, params, variants
 from cervixmj.cli import main
 from cervixmj.params import ParameterError, Params, defaults
 
@@ -80,7 +80,7 @@ def test_every_parameter_is_documented_with_unit_range_and_owner(capsys):
     assert {r[0] for r in rows} == set(params.FIELDS)
     for name, default, unit, allowed, owner, doc in rows:
         assert doc and allowed.startswith(("in ", "one of", "a file")), name
-        assert owner in ("core", "full", "rigid_balloon", "rate_feedback"), name
+        assert owner in ("core", *variants.REGISTRY, *devices.REGISTRY, *laws.REGISTRY), name
         assert not (isinstance(default, float) and math.isnan(default))
         suffix = name.rsplit("_", 1)[-1]
         if suffix in ("cm", "kg", "s", "h", "N", "mL", "deg", "s2"):  # a unit in the name ...
