@@ -65,10 +65,11 @@ class TissueLaw(ABC):
         """A run of this law over inductions of one structure."""
 
 
-from cervixmj.laws import rate_feedback  # noqa: E402
+from cervixmj.laws import rate_feedback, schedule  # noqa: E402
 
 REGISTRY: dict[str, TissueLaw] = {
     "rate_feedback": rate_feedback.LAW,
+    "schedule": schedule.LAW,
 }
 
 

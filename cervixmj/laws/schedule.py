@@ -1,0 +1,116 @@
+"""K1(t) and K2(t) given as data: the paper's "any arbitrary trajectory of compliance values
+versus time", read from a CSV file and interpolated linearly in time (held at the first and
+last values outside it). No feedback, so one step per step and no probes.
+
+The file has ``time_s, k1_Nm_per_rad, k2_N_per_m``; a previous run's trajectory.csv has
+these columns too, so a run's springs can be replayed. Where the file has per-arm columns
+(``k1_Nm_per_rad_arm0`` ...) for as many arms as the model, each arm gets its own; otherwise
+every arm gets the plain columns. The scenario still decides which springs are set: the
+other stays at zero. docs/laws.md says how far a replay tracks the run it came from.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from cervixmj import control
+from cervixmj.laws import LawRun, Probe, TissueLaw
+from cervixmj.parameter import Bounds, ParameterError, param
+
+if TYPE_CHECKING:
+    from cervixmj.params import Params
+
+COLUMNS = ("time_s", "k1_Nm_per_rad", "k2_N_per_m")
+
+
+@functools.lru_cache(maxsize=32)
+def _read(path: str, mtime_ns: int) -> dict[str, np.ndarray]:
+    try:
+        data = np.genfromtxt(path, delimiter=",", names=True, encoding="utf-8")
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"parameter schedule_file = {path!r}: not a readable CSV ({exc})") from None
+    names = data.dtype.names or ()
+    missing = [c for c in COLUMNS if c not in names]
+    if missing:
+        raise ParameterError(f"parameter schedule_file = {path!r}: needs the columns "
+                             f"{', '.join(COLUMNS)} (missing {', '.join(missing)})")
+    table = {n: np.atleast_1d(np.asarray(data[n], dtype=float)) for n in names}
+    t = table["time_s"]
+    if len(t) < 1 or not all(np.isfinite(v).all() for k, v in table.items() if k.startswith(("time_s", "k"))):
+        raise ParameterError(f"parameter schedule_file = {path!r}: empty, or a non-numeric value")
+    if (np.diff(t) <= 0).any():
+        raise ParameterError(f"parameter schedule_file = {path!r}: time_s must increase row by row")
+    if any((table[c] < 0).any() for c in table if c.startswith(("k1_", "k2_"))):
+        raise ParameterError(f"parameter schedule_file = {path!r}: a spring constant is negative")
+    return table
+
+
+def read_schedule(path: str) -> dict[str, np.ndarray]:
+    """The schedule's columns, checked: ParameterError naming the file otherwise."""
+    p = Path(path)
+    if not p.is_file():
+        raise ParameterError(f"parameter schedule_file = {path!r}: no such file")
+    return _read(str(p), p.stat().st_mtime_ns)
+
+
+def arm_columns(table: dict[str, np.ndarray], n_arms: int) -> np.ndarray:
+    """K per sample, arm and spring (samples x n_arms x 2)."""
+    per_arm = [f"k1_Nm_per_rad_arm{k}" for k in range(n_arms)]
+    if n_arms > 1 and all(c in table for c in per_arm):
+        k1 = np.stack([table[c] for c in per_arm], axis=1)
+        k2 = np.stack([table[f"k2_N_per_m_arm{k}"] for k in range(n_arms)], axis=1)
+    else:
+        k1 = np.repeat(table["k1_Nm_per_rad"][:, None], n_arms, axis=1)
+        k2 = np.repeat(table["k2_N_per_m"][:, None], n_arms, axis=1)
+    return np.stack([k1, k2], axis=-1)
+
+
+class _Run(LawRun):
+    def __init__(self, params: Sequence[Params], scenario: str, n_arms: int):
+        super().__init__(len(params))
+        mask = np.array(control.controlled(scenario), dtype=float)
+        self.tables = []
+        for p in params:
+            table = read_schedule(p.schedule_file)
+            self.tables.append((table["time_s"], arm_columns(table, n_arms) * mask))
+        self.shape = (n_arms, 2)
+
+    def desired_cm_per_h(self, t_s: np.ndarray) -> np.ndarray:
+        return np.full(np.shape(t_s), np.nan)  # no set point: the springs are given
+
+    def springs(self, t_s: np.ndarray, desired: np.ndarray, probe: Probe, ids: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        k = np.zeros((self.nsim, *self.shape))
+        for i in np.nonzero(ids)[0]:
+            times, values = self.tables[i]
+            flat = values.reshape(len(times), -1)
+            k[i] = np.array([np.interp(t_s[i], times, flat[:, j])
+                             for j in range(flat.shape[1])]).reshape(self.shape)
+        probe(k, ids)
+        return k, np.zeros(self.nsim, dtype=bool)
+
+
+class Schedule(TissueLaw):
+    name = "schedule"
+    parameters = (
+        param("schedule_file", "", "", "schedule: CSV of time_s, k1_Nm_per_rad, k2_N_per_m "
+              "(a previous run's trajectory.csv works)", Bounds(text=True), owner="schedule"),
+    )
+
+    def check(self, p: Params) -> None:
+        if p.tissue_law == self.name:
+            if not p.schedule_file:
+                raise ParameterError("parameter schedule_file = '': tissue_law = 'schedule' needs "
+                                     "a CSV of time_s, k1_Nm_per_rad, k2_N_per_m")
+            read_schedule(p.schedule_file)
+
+    def start(self, params: Sequence[Params], scenario: str, n_arms: int) -> LawRun:
+        return _Run(params, scenario, n_arms)
+
+
+LAW = Schedule()
