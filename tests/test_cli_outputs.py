@@ -56,3 +56,27 @@ def test_reproduce_writes_table_figures_and_runs(tmp_path):
     rows = (out / "comparison.csv").read_text().splitlines()
     assert rows[0] == "scenario,quantity,paper,mujoco,reference_ode,mujoco_minus_reference"
     assert len(rows) == 1 + 3 * 6
+
+
+def test_a_run_folder_reads_back_as_the_run_that_wrote_it(tmp_path):
+    from cervixmj import load_run, simulate
+    from cervixmj.outputs import write_run
+    from cervixmj.params import defaults
+
+    p = defaults("full").replace(balloon_fill_ml=25.0, max_time_h=2.0)
+    run = simulate(p, "both", "full")
+    back = load_run(write_run(run, tmp_path / "run"))
+    assert back.params == p  # every parameter, device and law included
+    assert (back.model, back.scenario, back.device, back.law) == ("full", "both", "rigid_balloon",
+                                                                  "rate_feedback")
+    assert np.array_equal(back.qpos, run.qpos)  # joint positions, exactly
+    assert all(np.array_equal(back[c], run[c]) for c in run.columns)
+    header = (tmp_path / "run" / "joint_positions.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["time_s", "R1_0_rad", "P1_0_m"] and "balloon_qw" in header
+
+
+def test_load_run_refuses_what_is_not_a_run(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    assert main(["record", "--run", str(tmp_path / "empty"), "--out", str(tmp_path / "x.rrd")]) == 2
+    assert "not a run folder (summary.json missing)" in capsys.readouterr().err
+    assert not (tmp_path / "x.rrd").exists()

@@ -131,3 +131,18 @@ def test_law_solves_a_smooth_root_without_counting_a_jump():
     e, failed = law.solve(lambda e, ids: 1.0 - 3.0 * e, np.array([0.2, 0.4]))
     np.testing.assert_allclose(e[:, 0], [0.2, 0.15], atol=1e-6)  # 1 - 3e - d - e = 0
     assert not failed.any() and (law.discontinuities == 0).all()
+
+
+@pytest.mark.parametrize("model,changes", [("quarter", {"max_time_h": 3.0}),
+                                           ("full", {"controller": "shared", "max_time_h": 3.0})])
+def test_scalar_path_is_the_vectorised_iteration_bit_for_bit(monkeypatch, model, changes):
+    """One e of one induction runs in plain floats (benchmarks/bench_law.py: 2-4x faster);
+    it must be the same iteration, not an approximation of it."""
+    p = defaults(model).replace(**changes)
+    fast = simulate(p, "both", model)
+    monkeypatch.setattr(ImplicitLaw, "scalar_path", False)
+    slow = simulate(p, "both", model)
+    for name in fast.columns:
+        assert np.array_equal(fast[name], slow[name]), name
+    assert fast.summary["max_k1_Nm_per_rad"] == slow.summary["max_k1_Nm_per_rad"]
+    assert fast.summary["controller_probes_per_step"] == slow.summary["controller_probes_per_step"]

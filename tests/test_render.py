@@ -106,3 +106,23 @@ def test_bad_video_options_exit_2(tmp_path, capsys, args):
     assert main(["render", "--out", str(out), *args]) == 2
     assert capsys.readouterr().err.startswith("cervixmj: error: --")
     assert not out.exists()
+
+
+def test_render_a_saved_run_equals_rendering_it_fresh(tmp_path):
+    from cervixmj import load_run
+    from cervixmj.outputs import write_run
+
+    run = simulate(defaults("full").replace(max_time_h=1.0), "pin", "full")
+    back = load_run(write_run(run, tmp_path / "run"))
+    kw = dict(seconds=0.5, fps=4, size=(160, 120), camera_name="cutaway")
+    assert np.array_equal(render.render_frames(back, **kw), render.render_frames(run, **kw))
+    out = tmp_path / "later.gif"
+    assert main(["render", "--run", str(tmp_path / "run"), "--out", str(out), "--gif", "--seconds", "1",
+                 "--fps", "4", "--size", "160x120"]) == 0
+    assert read(out).shape[:3] == (4, 120, 160)
+
+
+def test_render_refuses_a_wrong_extension_before_any_work(tmp_path, capsys):
+    out = tmp_path / "v.txt"
+    assert main(["render", "--out", str(out)]) == 2
+    assert "must end in .mp4" in capsys.readouterr().err and not out.exists()

@@ -52,6 +52,9 @@ class ImplicitLaw:
     that, so K is off by at most gain x tol (1e-6 cm/h: 2e-5 N m/rad for the pin gain).
     """
 
+    #: one e of one induction in plain floats (same iteration; benchmarks/bench_law.py)
+    scalar_path = True
+
     def __init__(self, n: int, nsim: int = 1, tol_cm_per_h: float = 1e-6, max_iter: int = 100,
                  refresh_after: int = 4):
         self.n, self.nsim = n, nsim
@@ -90,7 +93,7 @@ class ImplicitLaw:
         coupled arms a per-arm bracket is not valid (each arm's root moves with the others'
         springs), so those steps are plain Newton-Broyden.
         """
-        if self.nsim == 1 and self.n == 1:
+        if self.scalar_path and self.nsim == 1 and self.n == 1:
             return self._solve_one(probe, float(np.asarray(desired_cm_per_h).ravel()[0]))
         ids = np.ones(self.nsim, dtype=bool) if ids is None else ids.copy()
         desired = np.asarray(desired_cm_per_h, dtype=float).reshape(-1, 1)  # broadcasts over arms
