@@ -268,32 +268,27 @@ def _params() -> None:
         print(f"{name:30s} {shown:>13s}  {unit or '-':16s} {allowed:22s} {owner:14s} {doc}")
 
 
+def _balloons_command(args: argparse.Namespace) -> None:
+    _balloons(args, params_mod.read_toml(args.config) if args.config else {})
+
+
+def _simulate_command(args: argparse.Namespace) -> None:
+    _simulate(args, _model_params(args, args.model))
+
+
+def _reproduce_command(args: argparse.Namespace) -> None:
+    _reproduce(args, _model_params(args, "quarter"))
+
+
+COMMANDS = {"simulate": _simulate_command, "reproduce": _reproduce_command,
+            "balloons": _balloons_command, "render": _render, "record": _record,
+            "sweep": _sweep, "sensitivity": _sensitivity, "params": lambda args: _params()}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        if args.command == "params":
-            _params()
-            return 0
-        if args.command == "balloons":
-            _balloons(args, params_mod.read_toml(args.config) if args.config else {})
-            return 0
-        if args.command == "sweep":
-            _sweep(args)
-            return 0
-        if args.command == "sensitivity":
-            _sensitivity(args)
-            return 0
-        if args.command == "render":
-            _render(args)
-            return 0
-        if args.command == "record":
-            _record(args)
-            return 0
-        p = _model_params(args, getattr(args, "model", "quarter"))
-        if args.command == "simulate":
-            _simulate(args, p)
-        elif args.command == "reproduce":
-            _reproduce(args, p)
+        COMMANDS[args.command](args)
     except ParameterError as exc:
         print(f"cervixmj: error: {exc}", file=sys.stderr)
         return 2

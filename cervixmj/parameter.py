@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+T = TypeVar("T")
 
 
 class ParameterError(ValueError):
@@ -77,3 +80,15 @@ def param(name: str, default: Any, unit: str, doc: str, bounds: Bounds, owner: s
 
 POSITIVE = Bounds(0.0, None, lo_open=True)
 NON_NEGATIVE = Bounds(0.0, None)
+
+
+def lookup(registry: Mapping[str, T], kind: str, name: str) -> T:
+    """The registry entry ``name``, or a ParameterError listing the choices."""
+    if name not in registry:
+        raise ParameterError(f"{kind} {name!r}: must be one of {', '.join(registry)}")
+    return registry[name]
+
+
+def declared(entries: Any) -> list[Param]:
+    """Every parameter the registry entries declare, in registry order."""
+    return [s for entry in entries for s in entry.parameters]

@@ -14,6 +14,7 @@ in the engine cannot pass the agreement tests by being wrong in both.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -27,6 +28,8 @@ CM_PER_H_PER_M_PER_S = 3.6e5
 
 def half_cosine(t_s, duration_s):
     """Fig. 3's smooth ramp from 0 to 1 over ``duration_s``: (1 - cos(pi t / T)) / 2."""
+    if isinstance(t_s, float | int):  # the solver's right-hand side: plain floats are faster
+        return 0.5 - 0.5 * math.cos(math.pi * min(max(t_s / duration_s, 0.0), 1.0))
     x = np.clip(np.asarray(t_s, dtype=float) / duration_s, 0.0, 1.0)
     return 0.5 - 0.5 * np.cos(np.pi * x)
 

@@ -124,7 +124,7 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
     def stop(i: int, error: Exception | None = None) -> None:
         running[i] = False
         results[i] = error if error is not None else finish(
-            layout, params[i], scenario, rows[i, : n_rows[i]], end_reason[i], wall,
+            layout, params[i], scenario, rows[i, : n_rows[i]], end_reason[i], time.perf_counter() - tic,
             engine.steps[i] / max(n_rows[i] - 1, 1), int(law.discontinuities[i]))
         if on_finished is not None:
             on_finished(sum(r is not None for r in results))
@@ -134,8 +134,9 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
     traction = binding.share * inputs.traction_N(t_steps)
     desired_steps = law.desired_cm_per_h(t_steps)
     record(0, running, t_steps[0], desired_steps[0], np.zeros((nsim, layout.n_arms, 2)))
-    tic, wall, n = time.perf_counter(), 0.0, 0
-    while running.any():
+    tic, n = time.perf_counter(), 0
+    live = list(range(nsim))  # the inductions still running, as running[] says
+    while live:
         n += 1
         ids = running.copy()
         t = t_steps[n]
@@ -144,24 +145,25 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
         desired = desired_steps[n]
         k, failed = law.springs(t, desired, probe, ids)
         record(n, ids & ~failed, t, desired, k)
-        wall = time.perf_counter() - tic
         if on_time is not None and n % 500 == 0:
             on_time(float(t[0]))
-        opening = np.add.reduce(engine.qpos[:, dof_p1], axis=1) / layout.n_arms
-        for i in np.flatnonzero(ids).tolist():
+        opening = (np.add.reduce(engine.qpos[:, dof_p1], axis=1) / layout.n_arms).tolist()
+        for i in live.copy():
             if failed[i]:
                 stop(i, RuntimeError(f"controller did not converge at t = {t[i]:.0f} s (timestep_s = "
                                      f"{h[i]:g}); use a smaller timestep"))
-                continue
-            state = _end_state(float(opening[i]), rows[i, n, b_dev], binding, float(t[i]), params[i],
-                               stop_p1[i])
-            if isinstance(state, Exception):
-                stop(i, state)
-            elif state is not None:
-                end_reason[i] = state
-                stop(i)
-            elif n >= n_max[i]:
-                stop(i)
+            else:
+                state = _end_state(opening[i], rows[i, n, b_dev], binding, float(t[i]), params[i],
+                                   stop_p1[i])
+                if isinstance(state, Exception):
+                    stop(i, state)
+                elif state is not None:
+                    end_reason[i] = state
+                    stop(i)
+                elif n >= n_max[i]:
+                    stop(i)
+            if not running[i]:
+                live.remove(i)
     return results  # type: ignore[return-value]
 
 

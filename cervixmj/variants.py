@@ -19,7 +19,7 @@ import numpy as np
 
 from cervixmj import devices
 from cervixmj.model import MODELS_DIR, Arm, apply_arm, apply_options, compile_spec
-from cervixmj.parameter import Bounds, Param, ParameterError, param
+from cervixmj.parameter import Bounds, Param, ParameterError, declared, lookup, param
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -119,10 +119,8 @@ REGISTRY: dict[str, Variant] = {
 
 
 def get(name: str) -> Variant:
-    if name not in REGISTRY:
-        raise ParameterError(f"model {name!r}: must be one of {', '.join(REGISTRY)}")
-    return REGISTRY[name]
+    return lookup(REGISTRY, "model", name)
 
 
 def parameters() -> list[Param]:
-    return [s for v in REGISTRY.values() for s in v.parameters]
+    return declared(REGISTRY.values())

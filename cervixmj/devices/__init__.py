@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from cervixmj.parameter import Param, ParameterError
+from cervixmj.parameter import Param, declared, lookup
 
 if TYPE_CHECKING:
     import mujoco
@@ -105,10 +105,8 @@ REGISTRY: dict[str, Device] = {
 
 
 def get(name: str) -> Device:
-    if name not in REGISTRY:
-        raise ParameterError(f"device {name!r}: must be one of {', '.join(REGISTRY)}")
-    return REGISTRY[name]
+    return lookup(REGISTRY, "device", name)
 
 
 def parameters() -> list[Param]:
-    return [s for d in REGISTRY.values() for s in d.parameters]
+    return declared(REGISTRY.values())

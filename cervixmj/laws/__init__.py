@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cervixmj.parameter import Param, ParameterError
+from cervixmj.parameter import Param, declared, lookup
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -74,10 +74,8 @@ REGISTRY: dict[str, TissueLaw] = {
 
 
 def get(name: str) -> TissueLaw:
-    if name not in REGISTRY:
-        raise ParameterError(f"tissue_law {name!r}: must be one of {', '.join(REGISTRY)}")
-    return REGISTRY[name]
+    return lookup(REGISTRY, "tissue_law", name)
 
 
 def parameters() -> list[Param]:
-    return [s for law in REGISTRY.values() for s in law.parameters]
+    return declared(REGISTRY.values())
