@@ -11,6 +11,8 @@ allowed range, so the CLI can print one line.
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import math
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -28,10 +30,10 @@ def _paper(name: str, unit: str, doc: str, bounds: Bounds) -> Param:
 
 CORE: tuple[Param, ...] = (
     _paper("wall_thickness_cm", "cm", "cervical wall thickness l: link length R1-R2",
-           Bounds(0.0, 10.0, True)),
+           Bounds(0.1, 10.0)),
     _paper("initial_opening_cm", "cm", "initial canal opening radius s_init", Bounds(0.0, 5.0)),
     _paper("cervix_mass_kg", "kg", "whole cervix; each quarter arm carries a quarter",
-           Bounds(0.0, 1.0, True)),
+           Bounds(1e-4, 1.0)),
     _paper("pin_damping", "N m s/rad", "B1 at the pin joint R1", Bounds(0.0, 1e4, True)),
     _paper("slide_damping", "N s/m", "B2 at the lateral slide P1", Bounds(0.0, 1e6)),
     _paper("traction_total_N", "N", "catheter traction; a quarter per arm", Bounds(0.0, 100.0)),
@@ -50,11 +52,11 @@ CORE: tuple[Param, ...] = (
     _paper("max_time_h", "h", "the run stops here unless full dilation comes first",
            Bounds(0.0, 100.0, True)),
     param("timestep_s", 10.0, "s", "MuJoCo timestep; accuracy vs the reference in "
-          "docs/numerics.md", Bounds(0.0, 60.0, True)),
+          "docs/numerics.md", Bounds(1e-4, 60.0)),
     param("armature_time_s", 0.05, "s", "inertia regularisation: joint armature = this x "
           "damping; smaller needs a smaller timestep (models/README.md)", Bounds(0.0, 10.0, True)),
     param("sample_interval_s", 60.0, "s", "spacing of trajectory.csv rows in simulated time",
-          Bounds(0.0, 3600.0, True)),
+          Bounds(1e-3, 3600.0)),
     param("device", "rigid_balloon", "", "what pushes on the cervix (cervixmj/devices/)",
           Bounds(choices=tuple(devices.REGISTRY))),
     param("tissue_law", "rate_feedback", "", "what sets K1 and K2 each step (cervixmj/laws/)",
@@ -65,12 +67,36 @@ PARAMS: dict[str, Param] = {s.name: s for s in (*CORE, *variants.parameters(),
                                                     *devices.parameters(), *laws.parameters())}
 
 
+#: The most steps one induction may take, and the most rows its trajectory may have: a run
+#: beyond them is refused before anything is allocated (its per-step log alone would need
+#: gigabytes; docs/failures.md).
+MAX_STEPS = 1_000_000
+MAX_SAMPLES = 200_000
+
+
+def _check_sizes(p: Any) -> None:
+    run_s = p.max_time_h * 3600.0
+    steps = run_s / p.timestep_s
+    if steps > MAX_STEPS:
+        raise ParameterError(
+            f"parameter timestep_s = {p.timestep_s:g}: max_time_h = {p.max_time_h:g} would take "
+            f"{steps:.3g} steps, more than the {MAX_STEPS:.0e} a run may take; use timestep_s >= "
+            f"{run_s / MAX_STEPS:.3g} or a shorter max_time_h")
+    samples = run_s / p.sample_interval_s
+    if samples > MAX_SAMPLES:
+        raise ParameterError(
+            f"parameter sample_interval_s = {p.sample_interval_s:g}: max_time_h = {p.max_time_h:g} "
+            f"would write {samples:.3g} rows, more than the {MAX_SAMPLES:.0e} a trajectory may "
+            f"have; use sample_interval_s >= {run_s / MAX_SAMPLES:.3g}")
+
+
 class _Derived:
     """Validation and the derived quantities in SI that the model and the laws read."""
 
     def __post_init__(self) -> None:
         for spec in PARAMS.values():
             spec.check(getattr(self, spec.name))
+        _check_sizes(self)
         devices.get(self.device).check(self)
         laws.get(self.tissue_law).check(self)
 
@@ -116,7 +142,8 @@ FIELDS = {f.name: f for f in dataclasses.fields(Params)}
 def check_name(name: str) -> None:
     """Raise ParameterError for a name that is not a parameter, suggesting close ones."""
     if name not in PARAMS:
-        close = [n for n in PARAMS if n.split("_")[0] == name.split("_")[0]]
+        lower = {n.lower(): n for n in PARAMS}
+        close = [lower[c] for c in difflib.get_close_matches(name.lower(), lower, n=3, cutoff=0.6)]
         hint = f" (did you mean {', '.join(close)}?)" if close else ""
         raise ParameterError(f"unknown parameter {name!r}{hint}; see `cervixmj params`")
 
@@ -127,7 +154,11 @@ def _coerce(name: str, value: Any) -> Any:
     if b.choices or b.text:
         return value
     if isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:
+            raise ParameterError(f"parameter {name} = {value:.6g}: too large for a float; "
+                                 f"must be {b.describe()}") from None
     return value
 
 
@@ -150,11 +181,17 @@ def parse_assignment(text: str) -> tuple[str, Any]:
 
 def read_toml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
+    if path.is_dir():
+        raise ParameterError(f"config file {str(path)!r} is a folder, not a TOML file")
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ParameterError(f"config file {str(path)!r} not found") from None
+    except PermissionError:
+        raise ParameterError(f"config file {str(path)!r} cannot be read (permission denied)") from None
+    except UnicodeDecodeError:
+        raise ParameterError(f"config file {str(path)!r} is not UTF-8 text (TOML must be)") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
 
@@ -179,7 +216,14 @@ def load(
         layers.append(config)
     elif config is not None:
         layers.append(read_toml(config))
-    layers.append(dict(parse_assignment(a) for a in assignments))
+    given: dict[str, Any] = {}
+    for text in assignments:
+        name, value = parse_assignment(text)
+        if name in given:
+            raise ParameterError(f"--set {name} is given twice ({given[name]!r} and {value!r}); "
+                                 "give each parameter once")
+        given[name] = value
+    layers.append(given)
     if overrides:
         layers.append(overrides)
     for layer in layers:

@@ -111,9 +111,9 @@ REGISTRY: dict[str, Variant] = {
         customize=_customize_full, per_arm_outputs=True,
         parameters=(
             param("cervix_length_cm", 2.25, "cm", "canal length: the balloon is expelled once its "
-                  "centre passes this depth", Bounds(0.0, 10.0, True), "full"),
+                  "centre passes this depth", Bounds(0.1, 10.0), "full"),
             param("arm_radius_cm", 0.1, "cm", "half-thickness of each arm's contact plate (the "
-                  "canal wall)", Bounds(0.0, 1.0, True), "full"),
+                  "canal wall)", Bounds(0.01, 1.0), "full"),
         )),
 }
 

@@ -105,7 +105,7 @@ class RigidBalloon(Device):
         param("balloon_fill_ml", 30.0, "mL", "water in the balloon: sets size and mass "
               "(30 mL -> 3.86 cm sphere)", Bounds(1.0, 200.0), OWNER),
         param("balloon_aspect", 1.0, "", "ellipsoid axial/radial semi-axis ratio (1 = sphere)",
-              Bounds(0.0, 10.0, True), OWNER),
+              Bounds(0.1, 10.0), OWNER),
         param("balloon_friction", 0.0, "", "Coulomb friction between balloon and tissue (0 = "
               "frictionless; above 0.3 MuJoCo's convex friction lifts the sliding balloon off "
               "the wall, docs/full-model.md)", Bounds(0.0, 0.3), OWNER),
