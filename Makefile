@@ -22,7 +22,7 @@ demo: $(STAMP)
 	$(BIN)/cervixmj render --model full --camera cutaway --size 1280x720 --out results/full_cutaway.mp4
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2
 
 lint: $(STAMP)
 	$(BIN)/ruff check cervixmj tests viz benchmarks

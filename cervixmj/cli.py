@@ -8,6 +8,7 @@ anything is written.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -36,8 +37,21 @@ def _add_cluster_args(p: argparse.ArgumentParser) -> None:
                    help="inductions per batch and per Dask task (default 64)")
 
 
+def _one_line(exc: BaseException) -> str:
+    """An error message as one line, whatever text it quotes."""
+    return " ".join(str(exc).split())
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its usage errors as one line (like every other error) and exit 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"cervixmj: error: {self.prog}: {' '.join(message.split())} "
+                     f"(see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="cervixmj", description=__doc__.splitlines()[0])
+    ap = _Parser(prog="cervixmj", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
 
     sim = sub.add_parser("simulate", help="run one induction, write trajectory.csv + summary.json")
@@ -47,6 +61,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="which springs the controller softens (paper: pin, slide, both)")
     sim.add_argument("--out", required=True, metavar="DIR")
     sim.add_argument("--rrd", metavar="FILE.rrd", help="also record the run for `rerun FILE.rrd`")
+    sim.add_argument("--check", action="store_true",
+                     help="check the parameters, the model and the output paths; simulate nothing")
     _add_param_args(sim)
 
     rep = sub.add_parser("reproduce", help="the paper's three scenarios vs its reported values")
@@ -83,6 +99,8 @@ def _parser() -> argparse.ArgumentParser:
     swp = sub.add_parser("sweep", help="many inductions from a grid or a sample (sweep TOML)")
     swp.add_argument("--config", required=True, metavar="FILE", help="sweep file (README: Sweeps)")
     swp.add_argument("--out", required=True, metavar="DIR")
+    swp.add_argument("--check", action="store_true",
+                     help="check the sweep file and every point's parameters; run nothing")
     _add_cluster_args(swp)
 
     sa = sub.add_parser("sensitivity", help="Sobol' indices (SALib, Saltelli sampling)")
@@ -100,9 +118,16 @@ def _progress_hours(total_h: float, label: str) -> tqdm:
 
 
 def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
-    from cervixmj.outputs import write_run
+    from cervixmj.outputs import check_out_file, check_run_dir, write_run
     from cervixmj.simulation import simulate
 
+    check_run_dir(args.out)
+    if args.rrd:
+        check_out_file(args.rrd, (".rrd",), "--rrd")
+    if args.check:
+        _builds(p, args.model)
+        print(f"ok: parameters valid, the {args.model} model builds, {args.out} is writable")
+        return
     with _progress_hours(p.max_time_h, f"{args.model}/{args.scenario}") as bar:
         def update(t_s: float) -> None:
             bar.update(round(t_s / 3600.0 - bar.n, 3))
@@ -123,9 +148,26 @@ def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
           f"-> {out}")
 
 
+def _builds(p: params_mod.Params, model: str) -> None:
+    """Compile the model of ``p`` (a model MuJoCo cannot compile is bad input here)."""
+    try:
+        variants.get(model).build(p)
+    except ParameterError:
+        raise
+    except Exception as exc:
+        raise ParameterError(f"the {model} model cannot be built from these parameters: "
+                             f"{' '.join(str(exc).split())}") from None
+
+
 def _reproduce(args: argparse.Namespace, p: params_mod.Params) -> None:
+    from cervixmj.control import SCENARIOS as scenarios
+    from cervixmj.outputs import check_out_dir, check_run_dir
     from cervixmj.reproduce import reproduce
 
+    out = check_out_dir(args.out)
+    for scenario in scenarios:
+        check_run_dir(out / scenario)
+        check_run_dir(out / f"{scenario}_reference")
     with tqdm(total=len(SCENARIOS), desc="scenarios", unit="scenario", leave=False) as bar:
         def step(scenario: str) -> None:
             bar.set_postfix_str(scenario)
@@ -141,7 +183,9 @@ def _reproduce(args: argparse.Namespace, p: params_mod.Params) -> None:
 
 def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
     from cervixmj import balloons
+    from cervixmj.outputs import check_out_dir
 
+    check_out_dir(args.out)
     geometries, traction_kg = balloons.plan(raw_config)
     raw_config = {k: v for k, v in raw_config.items() if k != "balloons"}
     p = params_mod.load(raw_config, args.assign, model="full")
@@ -176,11 +220,15 @@ def _video_options(args: argparse.Namespace) -> tuple[int, int]:
 
 def _render(args: argparse.Namespace) -> None:
     from cervixmj import render
+    from cervixmj.outputs import check_out_dir, check_out_file
     from cervixmj.simulation import simulate
 
     size = _video_options(args)
     fmt = "gif" if args.gif else "frames" if args.frames else "mp4"
-    render.check_output(args.out, fmt)
+    if fmt == "frames":
+        check_out_dir(args.out, "--out (--frames)")
+    else:
+        check_out_file(args.out, (f".{fmt}",))
     if args.run:
         from cervixmj.outputs import load_run
 
@@ -203,11 +251,10 @@ def _render(args: argparse.Namespace) -> None:
 
 
 def _record(args: argparse.Namespace) -> None:
-    from cervixmj.outputs import load_run
+    from cervixmj.outputs import check_out_file, load_run
     from cervixmj.recording import record
 
-    if not args.out.endswith(".rrd"):
-        raise ParameterError(f"--out {args.out!r}: a recording is a .rrd file")
+    check_out_file(args.out, (".rrd",))
     traj = load_run(args.run)
     if traj.qpos is None:
         raise ParameterError(f"--run {args.run!r}: no joint_positions.csv (a reference run?)")
@@ -240,9 +287,18 @@ def _cluster_kwargs(args: argparse.Namespace) -> dict:
 
 def _sweep(args: argparse.Namespace) -> None:
     from cervixmj import sweep
+    from cervixmj.outputs import check_out_dir
 
     cfg = params_mod.read_toml(args.config)
     kwargs = _cluster_kwargs(args)
+    check_out_dir(args.out)
+    if args.check:
+        bad = sweep.check(cfg)
+        print(f"ok: the sweep file is valid; {bad[0]} points, {len(bad[1])} of them with bad "
+              "parameters (each would be its own error row)")
+        for line in bad[1][:10]:
+            print(f"  {line}")
+        return
     with _CountBar(desc="sweep", unit="induction", leave=False, smoothing=0.1) as bar:
         table = sweep.run(cfg, args.out, progress=bar, **kwargs)
     ok = sum(s == "ok" for s in table.column("status").to_pylist())
@@ -252,9 +308,11 @@ def _sweep(args: argparse.Namespace) -> None:
 
 def _sensitivity(args: argparse.Namespace) -> None:
     from cervixmj import sensitivity
+    from cervixmj.outputs import check_out_dir
 
     cfg = params_mod.read_toml(args.config)
     kwargs = _cluster_kwargs(args)
+    check_out_dir(args.out)
     with _CountBar(desc="sensitivity", unit="induction", leave=False, smoothing=0.1) as bar:
         md = sensitivity.run(cfg, args.out, progress=bar, **kwargs)
     print(md)
@@ -286,14 +344,31 @@ COMMANDS = {"simulate": _simulate_command, "reproduce": _reproduce_command,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Exit codes (docs/failures.md): 0 done, 1 the run failed, 2 bad input (nothing
+    written), 130 interrupted."""
     args = _parser().parse_args(argv)
     try:
         COMMANDS[args.command](args)
     except ParameterError as exc:
-        print(f"cervixmj: error: {exc}", file=sys.stderr)
+        print(f"cervixmj: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # a failed run or no OpenGL: say why, write nothing more
-        print(f"cervixmj: run failed: {exc}", file=sys.stderr)
+        print(f"cervixmj: run failed: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        resumable = args.command in ("sweep", "sensitivity")
+        print("cervixmj: interrupted; " + ("run the same command again to resume" if resumable
+              else "files already complete are kept, nothing is half-written"), file=sys.stderr)
+        return 130
+    except OSError as exc:  # the disk, not the model: full, removed, read-only
+        print(f"cervixmj: run failed: cannot write {exc.filename or ''}: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 1
+    except Exception as exc:
+        if os.environ.get("CERVIXMJ_DEBUG"):
+            raise
+        print(f"cervixmj: internal error: {type(exc).__name__}: {_one_line(exc)} "
+              "(a bug: please report it; CERVIXMJ_DEBUG=1 shows the traceback)", file=sys.stderr)
         return 1
     return 0
 

@@ -45,6 +45,10 @@ class Single:
     def set_stiffness(self, joints: np.ndarray, values: np.ndarray, ids: np.ndarray) -> None:
         self._stiffness[joints] = values[0]
 
+    def clock(self) -> np.ndarray:
+        """Simulated time of each induction (MuJoCo sets it back to 0 when it resets a run)."""
+        return np.array([self.data.time])
+
 
 class Batched:
     """Inductions of one model structure, one compiled model each, on ``mujoco.batch``."""
@@ -58,6 +62,7 @@ class Batched:
         self.batch.reset()
         self.qpos, self.qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
         self.ctrl, self.sensordata = self.batch.bind("ctrl"), self.batch.bind("sensordata")
+        self._time = self.batch.bind("time")
         self.ctrl[:] = 0.0
         self._saved = self.batch.state.copy()
         self._stiffness = [m.jnt_stiffness for m in models]
@@ -75,3 +80,6 @@ class Batched:
     def set_stiffness(self, joints: np.ndarray, values: np.ndarray, ids: np.ndarray) -> None:
         for i in np.nonzero(ids)[0]:
             self._stiffness[i][joints] = values[i]
+
+    def clock(self) -> np.ndarray:
+        return self._time

@@ -2,7 +2,11 @@
 and :func:`load_run`, which reads a run folder back into the Trajectory that wrote it.
 
 Writes are all-or-nothing: each file goes to a temporary name in the same folder and is
-renamed into place, so an interrupted or failed run never leaves a half-written file.
+renamed into place, so an interrupted or failed run never leaves a half-written file; a
+run folder is written whole beside the old one and swapped in, so it holds one whole run
+or the previous one. Files get the usual permissions (0666 less the umask). The checks
+``check_out_dir`` / ``check_out_file`` / ``check_run_dir`` let the CLI refuse an output
+path before any work.
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -23,6 +28,12 @@ from cervixmj import variants
 from cervixmj.parameter import ParameterError
 from cervixmj.trajectory import Trajectory
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+FILE_MODE = 0o666 & ~_UMASK  # what open() would give; mkstemp alone gives 0600
+#: What a run folder may hold besides its own files (a recording written next to it).
+RUN_FILES = ("trajectory.csv", "summary.json", "joint_positions.csv")
+
 
 def atomic_write(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -30,10 +41,63 @@ def atomic_write(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", newline="") as fh:
             fh.write(text)
+        os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
         raise
+
+
+def _writable(path: Path, what: str) -> None:
+    """Raise ParameterError unless files can be created at ``path`` (made on demand)."""
+    base = path
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        raise ParameterError(f"{what} {str(path)!r}: {str(base)!r} is a file, so nothing can be "
+                             "written under it")
+    try:
+        with tempfile.TemporaryFile(dir=base):
+            pass
+    except OSError as exc:
+        raise ParameterError(f"{what} {str(path)!r}: cannot write in {str(base)!r} "
+                             f"({exc.strerror or exc})") from None
+
+
+def check_out_dir(path: str | Path, what: str = "--out") -> Path:
+    """An output folder: not empty text, not a file, writable."""
+    if not str(path).strip():
+        raise ParameterError(f"{what} '': name a folder (an empty name would write here)")
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"{what} {str(path)!r}: is a file, not a folder")
+    _writable(out, what)
+    return out
+
+
+def check_run_dir(path: str | Path, what: str = "--out") -> Path:
+    """A run folder: as :func:`check_out_dir`, and new, empty, or holding a previous run."""
+    out = check_out_dir(path, what)
+    if out.is_dir():
+        other = sorted(e.name for e in out.iterdir()
+                       if e.name not in RUN_FILES and not (e.is_file() and e.suffix == ".rrd"))
+        if other:
+            raise ParameterError(f"{what} {str(path)!r}: holds {other[0]!r}, which is not part of "
+                                 "a run; use a new or empty folder (a previous run is replaced)")
+    return out
+
+
+def check_out_file(path: str | Path, suffixes: Sequence[str], what: str = "--out") -> Path:
+    """An output file: one of ``suffixes``, not a folder, in a writable place."""
+    if not str(path).strip():
+        raise ParameterError(f"{what} '': name a file")
+    out = Path(path)
+    if out.suffix.lower() not in suffixes:
+        raise ParameterError(f"{what} {str(path)!r}: must end in {' or '.join(suffixes)}")
+    if out.is_dir():
+        raise ParameterError(f"{what} {str(path)!r}: is a folder, not a file")
+    _writable(out.parent, what)
+    return out
 
 
 def _jsonable(value: Any) -> Any:
@@ -79,13 +143,27 @@ def write_run(traj: Trajectory, out_dir: str | Path) -> Path:
     """``out_dir/trajectory.csv``, ``out_dir/summary.json`` (with the full parameters) and,
     for engine runs, ``out_dir/joint_positions.csv`` (MuJoCo's qpos on the same grid, to
     render or record the run later without simulating again)."""
-    out = Path(out_dir)
-    atomic_write(out / "trajectory.csv", csv_text(traj.columns))
-    if traj.qpos is not None:
-        model = variants.get(traj.model).build(traj.params)
-        columns = {"time_s": traj["time_s"], **dict(zip(joint_names(model), traj.qpos.T))}
-        atomic_write(out / "joint_positions.csv", csv_text(columns))
-    atomic_write(out / "summary.json", json.dumps(_jsonable(traj.summary), indent=2) + "\n")
+    out = check_run_dir(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    new = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.new-"))
+    try:
+        atomic_write(new / "trajectory.csv", csv_text(traj.columns))
+        if traj.qpos is not None:
+            model = variants.get(traj.model).build(traj.params)
+            columns = {"time_s": traj["time_s"], **dict(zip(joint_names(model), traj.qpos.T))}
+            atomic_write(new / "joint_positions.csv", csv_text(columns))
+        atomic_write(new / "summary.json", json.dumps(_jsonable(traj.summary), indent=2) + "\n")
+        os.chmod(new, 0o777 & ~_UMASK)
+        if out.exists():  # swap: between the two renames the old run is kept aside whole
+            old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+            os.rename(out, old / out.name)
+            os.rename(new, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(new, out)
+    except BaseException:
+        shutil.rmtree(new, ignore_errors=True)
+        raise
     return out
 
 

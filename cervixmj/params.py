@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -157,8 +156,8 @@ def _coerce(name: str, value: Any) -> Any:
         try:
             return float(value)
         except OverflowError:
-            raise ParameterError(f"parameter {name} = {value:.6g}: too large for a float; "
-                                 f"must be {b.describe()}") from None
+            raise ParameterError(f"parameter {name} = {str(value)[:8]}... ({len(str(value))} digits): "
+                                 f"too large for a float; must be {b.describe()}") from None
     return value
 
 
@@ -220,7 +219,7 @@ def load(
     for text in assignments:
         name, value = parse_assignment(text)
         if name in given:
-            raise ParameterError(f"--set {name} is given twice ({given[name]!r} and {value!r}); "
+            raise ParameterError(f"--set {name!r} is given twice ({given[name]!r} and {value!r}); "
                                  "give each parameter once")
         given[name] = value
     layers.append(given)
@@ -229,7 +228,7 @@ def load(
     for layer in layers:
         for name, value in layer.items():
             if isinstance(value, dict):
-                raise ParameterError(f"config table [{name}] is not a parameter; use top-level keys")
+                raise ParameterError(f"config table [{name!r}] is not a parameter; use top-level keys")
             values[name] = _coerce(name, value)
     return Params(**values)
 

@@ -216,18 +216,6 @@ def render_frames(run: Trajectory, *, seconds: float = 30.0, fps: int = 30,
     return frames
 
 
-def check_output(out: str | Path, fmt: str) -> None:
-    """Refuse, before any work, an output the format cannot be written to."""
-    from cervixmj.parameter import ParameterError
-
-    out = Path(out)
-    if fmt == "frames":
-        if out.exists() and not out.is_dir():
-            raise ParameterError(f"--out {str(out)!r}: --frames writes a folder; this is a file")
-    elif out.suffix.lower() != f".{fmt}":
-        raise ParameterError(f"--out {str(out)!r}: a {fmt.upper()} file must end in .{fmt}")
-
-
 def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:
     """MP4 (H.264) or GIF with mediapy, or a folder of PNGs; written under a temporary name
     and renamed, so a failed encode leaves nothing half-written."""

@@ -25,7 +25,7 @@ from cervixmj import params as params_mod
 from cervixmj.control import SCENARIOS
 from cervixmj.outputs import write_table
 from cervixmj.params import ParameterError
-from cervixmj.sweep import CHUNK_SIZE, Sweep, parse_ranges, run_sweep
+from cervixmj.sweep import CHUNK_SIZE, Sweep, parse_ranges, run_sweep, table
 
 DEFAULT_OUTPUTS = ("expulsion_time_h", "dilation_at_expulsion_cm", "max_k1_Nm_per_rad")
 
@@ -37,14 +37,16 @@ def problem_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, dict, d
     if unknown:
         raise ParameterError(f"sensitivity file key {sorted(unknown)[0]!r} is not known")
     model, scenario = cfg.get("model", "full"), cfg.get("scenario", "pin")
+    if not isinstance(scenario, str):
+        raise ParameterError(f"scenario = {scenario!r}: must be one of {', '.join(SCENARIOS)}")
     if not isinstance(model, str) or model not in variants.REGISTRY:
         raise ParameterError(f"model = {model!r}: must be one of "
                              f"{', '.join(repr(m) for m in variants.REGISTRY)}")
     if scenario not in SCENARIOS:
         raise ParameterError(f"scenario = {scenario!r}: must be one of {', '.join(SCENARIOS)}")
-    base = dict(cfg.get("base", {}))
+    base = dict(table(cfg, "base", "sensitivity file"))
     params_mod.load(base, base=params_mod.defaults(model))
-    ranges = parse_ranges(cfg.get("ranges", {}), "[ranges]", minimum=2)
+    ranges = parse_ranges(table(cfg, "ranges", "sensitivity file"), "[ranges]", minimum=2)
     n = cfg.get("n", 64)
     if not isinstance(n, int) or isinstance(n, bool) or n < 2 or n & (n - 1):
         raise ParameterError(f"n = {n!r}: must be a power of two, at least 2 (Sobol' sequence)")

@@ -21,6 +21,7 @@ import numpy as np
 
 from cervixmj import control, devices, kinematics, laws, variants
 from cervixmj.engine import Batched, Single
+from cervixmj.parameter import ParameterError
 from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory, crossing_time, sample_times, summarize
 
@@ -80,7 +81,47 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
     ``on_finished(k)`` each time an induction ends, with how many have.
     """
     variant = variants.get(model)
-    compiled = [variant.build(p) for p in params]
+    results: list[Trajectory | Exception | None] = [None] * len(params)
+    built: list[tuple[int, mujoco.MjModel]] = []
+    for i, p in enumerate(params):  # a model that cannot be built fails alone
+        try:
+            built.append((i, variant.build(p)))
+        except ParameterError:
+            raise
+        except Exception as exc:
+            results[i] = RuntimeError(f"the model could not be built from these parameters: "
+                                      f"{_one_line(exc)}")
+    failed_builds = len(params) - len(built)
+    if built:
+        def report(k: int) -> None:
+            if on_finished is not None:
+                on_finished(failed_builds + k)
+
+        messages: list[str] = []  # MuJoCo's warnings go to the runs, not to MUJOCO_LOG.TXT
+        previous = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(messages.append)
+        try:
+            idx = [i for i, _ in built]
+            done = _run_built(variant, [params[i] for i in idx], [m for _, m in built], scenario,
+                              engine_type, nthread, on_time, report, messages)
+        finally:
+            mujoco.set_mju_user_warning(previous)
+        for i, result in zip(idx, done):
+            results[i] = result
+    elif on_finished is not None:
+        on_finished(failed_builds)
+    return results  # type: ignore[return-value]
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: list[mujoco.MjModel],
+               scenario: str, engine_type, nthread: int, on_time: Callable[[float], None] | None,
+               on_finished: Callable[[int], None], messages: list[str]) -> list[Trajectory | Exception]:
+    """The loop itself, over inductions whose models are built."""
     layout = Layout(variant, params[0], compiled[0])
     engine = engine_type(compiled) if engine_type is Single else engine_type(compiled, nthread)
     nsim, blocks, binding = len(params), layout.blocks, layout.binding
@@ -123,11 +164,17 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
 
     def stop(i: int, error: Exception | None = None) -> None:
         running[i] = False
-        results[i] = error if error is not None else finish(
-            layout, params[i], scenario, rows[i, : n_rows[i]], end_reason[i], time.perf_counter() - tic,
-            engine.steps[i] / max(n_rows[i] - 1, 1), int(law.discontinuities[i]))
-        if on_finished is not None:
-            on_finished(sum(r is not None for r in results))
+        log = rows[i, : n_rows[i]]
+        if error is None:
+            error = physical_bounds(layout, params[i], log)
+        if error is None:
+            results[i] = finish(layout, params[i], scenario, log, end_reason[i],
+                                time.perf_counter() - tic, engine.steps[i] / max(n_rows[i] - 1, 1),
+                                int(law.discontinuities[i]))
+            results[i].summary["mujoco_warnings"] = sorted(set(messages))
+        else:
+            results[i] = error
+        on_finished(sum(r is not None for r in results))
 
     # The inputs of every step at once: the ramps are functions of time alone.
     t_steps = np.arange(max(n_max) + 1)[:, None] * h[None, :]
@@ -148,10 +195,15 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
         if on_time is not None and n % 500 == 0:
             on_time(float(t[0]))
         opening = (np.add.reduce(engine.qpos[:, dof_p1], axis=1) / layout.n_arms).tolist()
+        reset = np.abs(engine.clock() - t) > 1e-6 * h  # MuJoCo restarts a run that blew up
         for i in live.copy():
             if failed[i]:
                 stop(i, RuntimeError(f"controller did not converge at t = {t[i]:.0f} s (timestep_s = "
                                      f"{h[i]:g}); use a smaller timestep"))
+            elif reset[i]:
+                warned = f" (MuJoCo: {_one_line(messages[-1])})" if messages and nsim == 1 else ""
+                stop(i, RuntimeError(f"simulation diverged at t = {t[i]:.0f} s: MuJoCo reset the "
+                                     f"state{warned}; {likely_cause(params[i])}"))
             else:
                 state = _end_state(opening[i], rows[i, n, b_dev], binding, float(t[i]), params[i],
                                    stop_p1[i])
@@ -176,6 +228,51 @@ class _Inputs:
 
     def traction_N(self, t_s: np.ndarray) -> np.ndarray:
         return control.traction_N(self, t_s)
+
+
+def likely_cause(p: Params) -> str:
+    """The usual reason a run leaves its bounds, and the timestep that would hold it.
+
+    The loop closure's static violation is about 1e-4 F h^2 / armature (models/README.md),
+    with the sliders' armature armature_time_s B1 / l^2; keeping it under 1 % of l gives the
+    largest timestep below (with a factor 2 to spare)."""
+    armature = p.armature_time_s * p.pin_damping / p.wall_thickness_m**2
+    force = p.arm_traction_N + p.arm_mass_kg * p.gravity_m_per_s2 + 1e-9
+    h_max = 0.5 * math.sqrt(0.01 * p.wall_thickness_m * armature / (1e-4 * force))
+    if h_max < p.timestep_s:
+        return (f"likely too little inertia regularisation for the timestep: armature_time_s x "
+                f"pin_damping / l^2 = {armature:.3g} kg on the sliders, and the loop's error grows "
+                f"like timestep^2 / armature; use timestep_s <= {h_max:.3g}, or raise pin_damping "
+                "or armature_time_s")
+    return ("the timestep is within the loop closure's estimated limit; an extreme combination of "
+            "parameters (docs/failures.md) or a smaller timestep_s may help")
+
+
+def physical_bounds(layout: Layout, p: Params, log: np.ndarray) -> RuntimeError | None:
+    """A run that left the mechanism's physical bounds, as an error naming when and why.
+
+    At every step: each arm's opening radius within [s_init, s_init + l] and effacement
+    within [0, l] (Eq. 4: theta in [0, pi/2]), and its loop closed (Eq. 4 rows 1-2) to 1 %
+    of l; a tolerance of 1 % of l on the bounds too."""
+    q = log[:, layout.blocks["qpos"]][:, layout.qadr]  # steps x arms x (R1, P1, P2, R2)
+    l, s0 = p.wall_thickness_m, p.initial_opening_m
+    tol = 0.01 * l
+    residual = kinematics.eq4_residual(q[..., 0], q[..., 3], s0 + q[..., 1], q[..., 2], l, s0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        closure = np.hypot(residual[0], residual[1])
+        checks = [("the loop closure (Eq. 4) is off by {:.3g} cm", closure, tol),
+                  ("the effacement reached {:.3g} cm, beyond the wall thickness l", q[..., 2], l + tol),
+                  ("the effacement went to {:.3g} cm, above the closed os", -q[..., 2], tol),
+                  ("the opening radius reached {:.3g} cm, beyond s_init + l", q[..., 1], l + tol),
+                  ("the opening radius went {:.3g} cm below s_init", -q[..., 1], tol)]
+        for text, value, limit in checks:
+            bad = ~(value <= limit)  # NaN counts as out of bounds
+            if bad.any():
+                step = int(np.argmax(bad.any(axis=1)))
+                worst = float(np.nanmax(np.abs(value[step]))) if np.isfinite(value[step]).any() else math.inf
+                return RuntimeError(f"run left its physical bounds at t = {log[step, 0]:.0f} s: "
+                                    f"{text.format(100 * worst)}; {likely_cause(p)}")
+    return None
 
 
 def _end_state(opening_m: float, device_state: np.ndarray, binding: devices.Binding, t_s: float,

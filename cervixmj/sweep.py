@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -33,9 +34,35 @@ CHUNK_SIZE = 64
 SAMPLERS = ("lhs", "sobol")
 
 
-def _number_list(name: str, values: Any) -> list:
+MAX_POINTS = 1_000_000
+
+
+def table(cfg: Mapping[str, Any], key: str, what: str = "sweep file") -> dict[str, Any]:
+    """The TOML table ``[key]`` of a sweep or sensitivity file ({} when absent)."""
+    value = cfg.get(key, {})
+    if not isinstance(value, dict):
+        raise ParameterError(f"{what} key {key!r} = {value!r}: must be a table [{key}] of name = value")
+    return value
+
+
+def _grid_values(name: str, values: Any) -> list:
+    """A grid's list for one parameter: non-empty, all numbers or all of one other type."""
     if not isinstance(values, list) or not values:
-        raise ParameterError(f"[grid] {name}: must be a non-empty list")
+        raise ParameterError(f"[grid] {name!r}: must be a non-empty list")
+    kinds = set()
+    for v in values:
+        if isinstance(v, bool):
+            kinds.add("boolean")
+        elif isinstance(v, int | float):
+            kinds.add("number")
+        elif isinstance(v, str):
+            kinds.add("text")
+        else:
+            raise ParameterError(f"[grid] {name!r}: {v!r} is a {type(v).__name__}; a grid holds "
+                                 "numbers or text")
+    if len(kinds) > 1:
+        raise ParameterError(f"[grid] {name!r} = {values!r}: mixes {' and '.join(sorted(kinds))}; "
+                             "give one kind of value")
     return values
 
 
@@ -50,19 +77,25 @@ def points_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, list[dic
         raise ParameterError(f"sweep model = {model!r}: must be one of "
                              f"{', '.join(repr(m) for m in variants.REGISTRY)}")
     scenario = cfg.get("scenario", "pin")
-    if scenario not in SCENARIOS:
+    if not isinstance(scenario, str) or scenario not in SCENARIOS:
         raise ParameterError(f"sweep scenario = {scenario!r}: must be one of {', '.join(SCENARIOS)}")
-    base = dict(cfg.get("base", {}))
+    base = dict(table(cfg, "base"))
     params_mod.load(base, base=params_mod.defaults(model))  # the base itself must be valid
     if ("grid" in cfg) == ("sample" in cfg):
         raise ParameterError("sweep file needs exactly one of [grid] or [sample]")
     if "grid" in cfg:
-        grid = {k: _number_list(k, v) for k, v in cfg["grid"].items()}
+        grid = {k: _grid_values(k, v) for k, v in table(cfg, "grid").items()}
+        if not grid:
+            raise ParameterError("[grid] is empty: name at least one parameter = [values]")
         for name in grid:
             params_mod.check_name(name)  # unknown names fail the file; bad values fail a row
+        n_points = math.prod(len(v) for v in grid.values())
+        if n_points > MAX_POINTS:
+            raise ParameterError(f"[grid] makes {n_points:.3g} points, more than the "
+                                 f"{MAX_POINTS:.0e} a sweep may hold")
         points = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())]
     else:
-        points = _sample_points(cfg["sample"])
+        points = _sample_points(table(cfg, "sample"))
     return model, scenario, base, points
 
 
@@ -79,7 +112,7 @@ def _sample_points(sample: Mapping[str, Any]) -> list[dict[str, Any]]:
         raise ParameterError(f"[sample] seed = {seed!r}: must be an integer")
     if method not in SAMPLERS:
         raise ParameterError(f"[sample] method = {method!r}: must be one of {', '.join(SAMPLERS)}")
-    ranges = parse_ranges(sample.get("ranges", {}), "[sample.ranges]", minimum=1)
+    ranges = parse_ranges(table(sample, "ranges", "[sample]"), "[sample.ranges]", minimum=1)
     d = len(ranges)
     sampler = qmc.LatinHypercube(d=d, seed=seed) if method == "lhs" else qmc.Sobol(d=d, seed=seed)
     unit = sampler.random(n)
@@ -113,13 +146,25 @@ def result_row(index: int, varied: dict[str, Any], outcome: Any) -> dict[str, An
     """One table row: the point's index and varied parameters, the summary scalars, status."""
     row: dict[str, Any] = {"induction": index, **varied}
     if isinstance(outcome, Exception):
-        row["status"] = f"{type(outcome).__name__}: {outcome}"
+        row["status"] = " ".join(f"{type(outcome).__name__}: {outcome}".split())  # one line
         return row
     row["status"] = "ok"
     for key, value in outcome.summary.items():
         if key != "params" and (value is None or isinstance(value, int | float | str | bool)):
             row[key] = value
     return row
+
+
+def check(cfg: Mapping[str, Any]) -> tuple[int, list[str]]:
+    """(number of points, one line per point whose parameters are bad) of a sweep file."""
+    model, _, base, points = points_from_config(cfg)
+    bad = []
+    for index, varied in enumerate(points):
+        try:
+            params_mod.load(base, overrides=varied, base=params_mod.defaults(model))
+        except ParameterError as exc:
+            bad.append(f"induction {index}: {exc}")
+    return len(points), bad
 
 
 def run_chunk(model: str, scenario: str, base: dict, indexed_points: list[tuple[int, dict]],

@@ -141,7 +141,7 @@ def test_samples_are_reproducible_and_in_range(method):
     ('model = "full"\n[grid]\npin_gain = [1]\n[sample]\nn = 2\n', "exactly one of [grid] or [sample]"),
     ('model = "full"\n', "exactly one of [grid] or [sample]"),
     ('model = "half"\n[grid]\npin_gain = [1]\n', "model = 'half'"),
-    ('[grid]\npin_gain = 3\n', "[grid] pin_gain: must be a non-empty list"),
+    ('[grid]\npin_gain = 3\n', "[grid] 'pin_gain': must be a non-empty list"),
     ('[sample]\nn = 4\n[sample.ranges]\npin_gain = [5, 1]\n', "low < high"),
     ('[sample]\nn = 0\n[sample.ranges]\npin_gain = [1, 5]\n', "[sample] n = 0"),
     ('colour = "red"\n[grid]\npin_gain = [1]\n', "sweep file key 'colour'"),

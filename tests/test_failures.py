@@ -1,0 +1,296 @@
+"""No silent divergence, no traceback, no lost sweep point (docs/failures.md).
+
+Each case is one a user hit: a run that left its physical bounds, a bad point failing its
+chunk, in-range values crashing, output paths checked too late, malformed files.
+"""
+
+import dataclasses
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from cervixmj import simulate, variants
+from cervixmj.batch import simulate_many
+from cervixmj.cli import main
+from cervixmj.params import defaults, load
+
+
+def one_line_error(capsys, code_expected: int, argv) -> str:
+    code = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == code_expected, err
+    assert len(err[-1:]) == 1 and "Traceback" not in "\n".join(err)
+    return err[-1]
+
+
+# 1. In-range values that diverge must fail loudly, with the likely cause.
+@pytest.mark.parametrize("damping,fragment", [("1e-9", "diverged"), ("0.01", "physical bounds")])
+def test_a_run_that_leaves_its_bounds_fails_with_exit_1_and_the_cause(tmp_path, capsys, damping,
+                                                                      fragment):
+    out = tmp_path / "o"
+    err = one_line_error(capsys, 1, ["simulate", "--scenario", "slide", "--set", f"pin_damping={damping}",
+                                     "--out", str(out)])
+    assert err.startswith("cervixmj: run failed:") and fragment in err
+    assert "too little inertia regularisation for the timestep" in err and "timestep_s <=" in err
+    assert not out.exists()
+
+
+def test_the_suggested_timestep_holds_the_loop(tmp_path):
+    with pytest.raises(RuntimeError) as info:
+        simulate(defaults("quarter").replace(pin_damping=0.01, max_time_h=0.5), "slide")
+    h = float(re.search(r"timestep_s <= ([0-9.e+-]+[0-9])", str(info.value)).group(1))
+    run = simulate(defaults("quarter").replace(pin_damping=0.01, max_time_h=0.5, timestep_s=h), "slide")
+    assert run.summary["max_closure_error_cm"] < 0.01 * 2.25
+
+
+def test_a_diverging_sweep_point_is_its_own_error_row(tmp_path):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('model = "quarter"\nscenario = "slide"\n[base]\nmax_time_h = 1.0\n'
+                   "[grid]\npin_damping = [10.0, 0.01, 1e-9]\n")
+    assert main(["sweep", "--config", str(cfg), "--out", str(tmp_path / "out")]) == 0
+    rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
+    assert rows[0]["status"] == "ok"
+    assert rows[1]["status"].startswith("RuntimeError: run left its physical bounds")
+    assert rows[2]["status"].startswith("RuntimeError: simulation diverged")
+    assert all("\n" not in r["status"] for r in rows)
+
+
+# 2. One bad point must not fail its chunk.
+def test_a_point_that_cannot_be_built_fails_alone(monkeypatch):
+    """A model MuJoCo refuses to compile (here: a body mass below mjMINVAL, set through the
+    real MjSpec) is that induction's error; the rest of its batch runs."""
+    full = variants.REGISTRY["full"]
+
+    def customize(spec, p):
+        full.customize(spec, p)
+        if p.balloon_fill_ml == 40.0:
+            spec.body("arm_0").mass = 1e-30
+
+    monkeypatch.setitem(variants.REGISTRY, "full", dataclasses.replace(full, customize=customize))
+    params = [defaults("full").replace(balloon_fill_ml=v, max_time_h=1.0) for v in (20.0, 40.0, 30.0)]
+    out = simulate_many(params, "pin", "full")
+    assert isinstance(out[1], RuntimeError) and "could not be built" in str(out[1])
+    assert out[0].summary["end_reason"] == out[2].summary["end_reason"] == "max_time"
+
+
+def test_out_of_range_values_in_a_grid_fail_their_rows_only(tmp_path):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('model = "full"\n[base]\nmax_time_h = 0.5\n'
+                   "[grid]\ncervix_mass_kg = [0.027, 1e-9]\ncervix_length_cm = [2.25, 1e-6]\n")
+    assert main(["sweep", "--config", str(cfg), "--out", str(tmp_path / "out")]) == 0
+    rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
+    assert [r["status"] == "ok" for r in rows] == [True, False, False, False]
+    assert "cervix_length_cm = 1e-06" in rows[1]["status"]
+
+
+# 3. In-range values that crashed or tried to allocate gigabytes.
+@pytest.mark.parametrize("sets,fragment", [
+    (["cervix_mass_kg=1e-9"], "cervix_mass_kg"),
+    (["wall_thickness_cm=1e-6"], "wall_thickness_cm"),
+    (["cervix_length_cm=1e-6"], "cervix_length_cm"),
+    (["timestep_s=1e-6"], "timestep_s"),
+    (["timestep_s=1e-3", "max_time_h=100"], "more than the 1e+06 a run may take; use timestep_s >= 0.36"),
+    (["sample_interval_s=1e-3", "max_time_h=0.5"], "more than the 2e+05 a trajectory may have"),
+])
+def test_values_the_model_cannot_hold_are_refused_before_any_work(tmp_path, capsys, sets, fragment):
+    argv = ["simulate", "--model", "full", "--out", str(tmp_path / "o")]
+    for s in sets:
+        argv += ["--set", s]
+    tic = time.perf_counter()
+    err = one_line_error(capsys, 2, argv)
+    assert fragment in err and time.perf_counter() - tic < 5
+    assert not (tmp_path / "o").exists()
+
+
+# 4. Output paths are checked before the simulation.
+def output_cases(tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    return {
+        "existing file": ["simulate", "--out", str(afile)],
+        "under a file": ["simulate", "--out", str(afile / "run")],
+        "unwritable": ["simulate", "--out", "/proc/cervixmj-test/run"],
+        "empty name": ["simulate", "--out", ""],
+        "rrd is a folder": ["simulate", "--out", str(tmp_path / "r"), "--rrd", str(tmp_path)],
+        "rrd extension": ["simulate", "--out", str(tmp_path / "r"), "--rrd", str(tmp_path / "x.txt")],
+        "video extension": ["render", "--out", str(tmp_path / "v.txt")],
+        "frames into a file": ["render", "--frames", "--out", str(afile)],
+        "sweep into a file": ["sweep", "--config", str(tmp_path / "ok.toml"), "--out", str(afile)],
+        "record extension": ["record", "--run", str(tmp_path), "--out", str(tmp_path / "x.mp4")],
+        "folder with other files": ["simulate", "--out", str(tmp_path)],
+    }
+
+
+@pytest.mark.parametrize("case", ["existing file", "under a file", "unwritable", "empty name",
+                                  "rrd is a folder", "rrd extension", "video extension",
+                                  "frames into a file", "sweep into a file", "record extension",
+                                  "folder with other files"])
+def test_bad_output_paths_exit_2_before_any_work(tmp_path, capsys, case):
+    (tmp_path / "ok.toml").write_text('[grid]\npin_gain = [10.0]\n')
+    argv = output_cases(tmp_path)[case]
+    before = sorted(p.name for p in tmp_path.iterdir())
+    tic = time.perf_counter()
+    err = one_line_error(capsys, 2, argv)
+    assert err.startswith("cervixmj: error: --") and time.perf_counter() - tic < 5
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+
+
+# 5-6. Malformed sweep, sensitivity and config files.
+@pytest.mark.parametrize("text,fragment", [
+    ("base = 5\n[grid]\npin_gain = [1]\n", "key 'base' = 5: must be a table"),
+    ('base = "abc"\n[grid]\npin_gain = [1]\n', "key 'base'"),
+    ("grid = 5\n", "key 'grid' = 5: must be a table"),
+    ("sample = 5\n", "key 'sample' = 5: must be a table"),
+    ("[grid]\npin_gain = [1979-05-27]\n", "is a date; a grid holds numbers or text"),
+    ("[grid]\n", "[grid] is empty"),
+    ('[grid]\npin_gain = [30, "40"]\n', "mixes number and text"),
+    ('scenario = ["pin"]\n[grid]\npin_gain = [1]\n', "sweep scenario"),
+    ("[sample]\nn = 4\nranges = 3\n", "key 'ranges' = 3"),
+])
+def test_malformed_sweep_files_exit_2_with_one_line(tmp_path, capsys, text, fragment):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(text)
+    err = one_line_error(capsys, 2, ["sweep", "--config", str(cfg), "--out", str(tmp_path / "o")])
+    assert fragment in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_malformed_config_files_and_values_exit_2(tmp_path, capsys):
+    latin1 = tmp_path / "latin1.toml"
+    latin1.write_bytes('pin_gain = 20 # Schätzung\n'.encode("latin-1"))
+    for argv, fragment in [
+            (["--config", str(latin1)], "is not UTF-8"),
+            (["--config", str(tmp_path)], "is a folder"),
+            (["--set", "pin_gain=1" + "0" * 400], "too large for a float"),
+            (["--set", "pin_gain=1", "--set", "pin_gain=2"], "--set 'pin_gain' is given twice"),
+            (["--set", "timestp_s=5"], "did you mean timestep_s"),
+            (["--set", "balon_fill_ml=5"], "did you mean balloon_fill_ml"),
+            (["--set", "Pin_gain=5"], "did you mean pin_gain"),
+    ]:
+        err = one_line_error(capsys, 2, ["simulate", *argv, "--out", str(tmp_path / "o")])
+        assert fragment in err, (argv, err)
+    assert not (tmp_path / "o").exists()
+
+
+# 7. MuJoCo's warnings stay with the run.
+def test_mujoco_warnings_go_to_the_run_not_the_working_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(RuntimeError, match="MuJoCo: Nan, Inf or huge value"):
+        simulate(defaults("quarter").replace(pin_damping=1e-9, max_time_h=0.5), "slide")
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+# 8. Ctrl-C.
+def test_ctrl_c_in_a_sweep_says_how_to_resume(tmp_path):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('model = "full"\n[grid]\nballoon_fill_ml = [20, 25, 30, 35]\n')
+    proc = subprocess.Popen([sys.executable, "-m", "cervixmj.cli", "sweep", "--config", str(cfg),
+                             "--out", str(tmp_path / "o"), "--chunk-size", "1"],
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not list((tmp_path / "o" / "chunks").glob("*.parquet")) and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=60)[1]
+    assert proc.returncode == 130
+    assert err.strip().splitlines()[-1] == "cervixmj: interrupted; run the same command again to resume"
+    assert "Traceback" not in err
+
+
+# 9. A run folder holds one whole run or the previous one; files get the usual mode.
+def test_a_run_folder_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
+    from cervixmj import outputs
+
+    out = tmp_path / "run"
+    outputs.write_run(simulate(defaults("quarter").replace(max_time_h=1.0), "pin"), out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    second = simulate(defaults("quarter").replace(max_time_h=2.0), "pin")
+    real = outputs.csv_text
+    calls = []
+
+    def interrupted(columns):
+        calls.append(1)
+        if len(calls) == 2:  # after trajectory.csv, while joint_positions.csv is written
+            raise KeyboardInterrupt
+        return real(columns)
+
+    monkeypatch.setattr(outputs, "csv_text", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        outputs.write_run(second, out)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no leftovers
+    monkeypatch.setattr(outputs, "csv_text", real)
+    outputs.write_run(second, out)
+    assert json.loads((out / "summary.json").read_text())["end_time_h"] == 2.0
+    mode = 0o666 & ~outputs._UMASK
+    assert all((p.stat().st_mode & 0o777) == mode for p in out.iterdir())
+
+
+# Extremes of every range, both models: finished and bounded, or a one-line failure.
+def extremes(model: str):
+    from cervixmj.params import PARAMS
+
+    cases = []
+    for spec in PARAMS.values():
+        b = spec.bounds
+        if b.choices or b.text or spec.name in ("max_time_h", "sample_interval_s"):
+            continue
+        lo = b.lo if not b.lo_open else (b.lo + 1e-6 * (b.hi - b.lo))
+        for value in (lo, b.hi):
+            cases.append((spec.name, value))
+    return cases
+
+
+@pytest.mark.parametrize("model", ["quarter", "full"])
+def test_every_range_extreme_finishes_bounded_or_fails_in_one_line(model):
+    """Each parameter at each end of its range (the rest at their defaults, 0.5 h): either
+    a finished run whose outputs are finite and inside the mechanism's bounds, or a
+    RuntimeError of one line (the CLI's exit 1), or a ParameterError naming the limit it
+    hits (exit 2, before any work). Never a silently wrong result."""
+    outcomes = {}
+    for name, value in extremes(model):
+        try:
+            p = load(overrides={name: value, "max_time_h": 0.5}, model=model)
+        except Exception as exc:  # a run-size limit on an extreme timestep: refused up front
+            assert type(exc).__name__ == "ParameterError" and "\n" not in str(exc), (name, value)
+            outcomes[(name, value)] = "refused"
+            continue
+        try:
+            run = simulate(p, "both", model)
+        except RuntimeError as exc:
+            assert "\n" not in str(exc), (name, value)
+            outcomes[(name, value)] = "failed"
+            continue
+        cols = np.column_stack([run[c] for c in run.columns])
+        assert np.isfinite(cols).all(), (name, value)
+        l, s0 = p.wall_thickness_cm, p.initial_opening_cm
+        tol = 0.01 * l
+        assert (run["effacement_cm"] <= l + tol).all() and (run["effacement_cm"] >= -tol).all(), (name, value)
+        assert (run["dilation_cm"] <= 2 * (l + s0) + 2 * tol).all(), (name, value)
+        assert run.summary["max_closure_error_cm"] <= tol, (name, value)
+        outcomes[(name, value)] = "ok"
+    assert sum(v == "ok" for v in outcomes.values()) > len(outcomes) / 2, outcomes
+
+
+def test_environment_keeps_no_stray_log(tmp_path):
+    assert not os.path.exists(os.path.join(os.path.dirname(__file__), "..", "MUJOCO_LOG.TXT"))
+
+
+def test_long_runs_are_batched_within_the_log_budget():
+    from cervixmj.batch import MAX_BATCH_STEPS, _by_log_size
+
+    params = [defaults("full").replace(timestep_s=0.05, max_time_h=10.0)] * 5 + [defaults("full")] * 3
+    parts = _by_log_size(list(range(8)), params)
+    assert len(parts) > 1
+    assert [i for part in parts for i in part] == list(range(8))  # all, in order
+    for part in parts:
+        longest = max(params[i].max_time_h * 3600 / params[i].timestep_s + 1 for i in part)
+        assert len(part) * longest <= MAX_BATCH_STEPS
