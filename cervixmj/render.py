@@ -171,9 +171,11 @@ class _Overlay:
 
 def render_frames(run: Trajectory, *, seconds: float = 30.0, fps: int = 30,
                   size: tuple[int, int] = (1280, 720), camera_name: str = "oblique",
-                  progress: Callable[[int, int], None] | None = None) -> np.ndarray:
+                  progress: Callable[[int, int], None] | None = None,
+                  times: np.ndarray | None = None) -> np.ndarray:
     """All frames (n x height x width x 3, uint8) of a recorded induction (an engine run,
-    fresh or read back with ``cervixmj.load_run``)."""
+    fresh or read back with ``cervixmj.load_run``); ``times`` (induction seconds) replaces
+    the video's even spacing, for stills."""
     if run.qpos is None:
         raise ValueError("render_frames needs an engine trajectory (cervixmj.simulate)")
     if camera_name not in CAMERAS:
@@ -195,7 +197,8 @@ def render_frames(run: Trajectory, *, seconds: float = 30.0, fps: int = 30,
     opt.geomgroup[2] = 0  # contact plates and the uterine segment: drawn as the smooth tissue
     opt.sitegroup[:] = 0
     r1 = [m.jnt_qposadr[m.joint("R1" + s).id] for s in variant.arm_suffixes]
-    times = frame_times(run.summary["end_time_h"] * 3600.0, seconds, fps)
+    end_s = run.summary["end_time_h"] * 3600.0
+    times = frame_times(end_s, seconds, fps) if times is None else np.asarray(times, dtype=float)
     overlay = _Overlay(width)
     backdrop = _backdrop(height, width)
     frames = np.empty((len(times), height, width, 3), dtype=np.uint8)
@@ -210,7 +213,7 @@ def render_frames(run: Trajectory, *, seconds: float = 30.0, fps: int = 30,
             image = renderer.render()
             background = ~image.any(axis=2)
             image[background] = backdrop[background]
-            frames[n] = overlay.draw(image, overlay_lines(run, t), t / times[-1] if times[-1] else 1.0)
+            frames[n] = overlay.draw(image, overlay_lines(run, t), t / end_s if end_s else 1.0)
             if progress is not None:
                 progress(n + 1, len(times))
     return frames

@@ -237,7 +237,7 @@ class _Run(LawRun):
     def springs_from(self, e: np.ndarray) -> np.ndarray:
         """K (nsim x n_arms x 2) from the law's e (nsim x 1 for a shared law)."""
         k = e[:, :, None] * self._gains
-        return k if self.solver.n == self.n_arms else np.repeat(k, self.n_arms, axis=1)
+        return k if e.shape[1] == self.n_arms else np.repeat(k, self.n_arms, axis=1)
 
     def springs(self, t_s: np.ndarray, desired: np.ndarray, probe: Probe, ids: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -246,7 +246,30 @@ class _Run(LawRun):
             return r.mean(axis=1, keepdims=True) if self.shared else r
 
         e, failed = self.solver.solve(rates, desired, ids)
+        if failed.any() and self.solver.n > 1:
+            e, failed = self._shared_fallback(probe, desired, e, failed)
         return self.springs_from(e), failed
+
+    def _shared_fallback(self, probe: Probe, desired: np.ndarray, e: np.ndarray, failed: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """Where coupled arms found no consistent e (a contact starting or ending inside the
+        step makes their rates jump, and Newton-Broyden has no bracket), solve this one step
+        with one e shared by the arms on their mean rate: the bracketed 1-D law, which takes
+        the stiff side of a jump. Counted in ``discontinuities``."""
+        shared = ImplicitLaw(1, nsim=self.nsim)
+        shared.e[:, 0] = self.solver.e.mean(axis=1)
+        shared.e_before[:, 0] = self.solver.e_before.mean(axis=1)
+        def mean_rate(x: np.ndarray, rows: np.ndarray) -> np.ndarray:
+            return probe(self.springs_from(x), rows).mean(axis=1, keepdims=True)
+
+        e1, still = shared.solve(mean_rate, desired, failed)
+        solved = failed & ~still
+        e = e.copy()
+        e[solved] = e1[solved]
+        self.solver.e_before[solved] = self.solver.e[solved]
+        self.solver.e[solved] = e1[solved]
+        self.discontinuities[solved] += 1
+        return e, still
 
 
 class RateFeedback(TissueLaw):
