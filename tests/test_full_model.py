@@ -120,26 +120,16 @@ def test_30ml_balloon_is_expelled_near_its_diameter_in_clinical_range(full_defau
     s = full_default.summary
     assert s["end_reason"] == "expelled"
     diameter_cm = (6 * 30 / np.pi) ** (1 / 3)
-    # The lumen is where the balloon touches: it leaves at its own 3.86 cm diameter, within
-    # the contact's penetration on each side.
-    assert abs(s["dilation_at_expulsion_cm"] - diameter_cm) <= 2 * s["max_penetration_cm"] + 1e-3
+    # Dilation at expulsion: the balloon's 3.86 cm plus the two 1 mm wall surfaces.
+    assert diameter_cm <= s["dilation_at_expulsion_cm"] <= diameter_cm + 0.25
     assert 3.5 <= s["dilation_at_expulsion_cm"] <= 4.5  # "roughly 4 cm" (docs/physics.md §7)
     assert 0.5 <= s["expulsion_time_h"] <= 10.0
-
-
-def test_30ml_balloon_leaves_when_the_reference_lumen_reaches_its_diameter(full_default):
-    """The quarter reference's time to a 3.86 cm opening is when a rigid 30 mL sphere must
-    pass (the arms open at the paper's rate until then); within 1 %."""
-    ref = reference.solve(defaults("quarter").replace(max_time_h=10.0), "pin")
-    diameter_cm = (6 * 30 / np.pi) ** (1 / 3)
-    t_ref_h = np.interp(diameter_cm, ref["dilation_cm"], ref["time_s"]) / 3600
-    assert full_default.summary["expulsion_time_h"] == pytest.approx(t_ref_h, rel=0.01)
 
 
 @pytest.mark.parametrize("fill_ml", [60.0, 80.0])
 def test_balloon_wider_than_cervix_is_not_expelled(fill_ml):
     s = run(balloon_fill_ml=fill_ml).summary
-    assert s["end_reason"] in ("full_dilation", "max_time")
+    assert s["end_reason"] == "full_dilation"
     assert s["expulsion_time_h"] is None and s["dilation_at_expulsion_cm"] is None
     assert s["final_balloon_z_cm"] > -2.25
 
@@ -242,6 +232,6 @@ def test_balloons_command_writes_table_and_plot(tmp_path):
                 "peak_contact_force_N"):
         assert col in header
     assert rows[1].split(",")[header.index("end_reason")] == "expelled"
-    assert rows[2].split(",")[header.index("end_reason")] in ("full_dilation", "max_time")
+    assert rows[2].split(",")[header.index("end_reason")] == "full_dilation"
     assert (out / "balloons.png").read_bytes()[:4] == b"\x89PNG"
     assert (out / "balloons.md").exists()

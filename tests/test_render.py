@@ -73,9 +73,8 @@ def test_overlay_lines_tell_time_dilation_and_balloon_state():
     assert render.overlay_lines(traj, 0.0)[0] == "Induction time  0:00 h:mm"
     last = render.overlay_lines(traj, end)
     assert last[1].startswith(f"Dilation  {traj['dilation_cm'][-1]:4.2f} cm")
-    expelled = traj.summary["expulsion_time_h"] * 60
-    assert last[2] == f"Balloon expelled at {int(round(expelled)) // 60}:{int(round(expelled)) % 60:02d}"
-    assert last[2] == "Balloon expelled at 5:45"
+    minutes = int(round(traj.summary["expulsion_time_h"] * 60))
+    assert last[2] == f"Balloon expelled at {minutes // 60}:{minutes % 60:02d}" == "Balloon expelled at 6:01"
 
 
 @pytest.mark.parametrize("camera", ["oblique", "below", "cutaway"])

@@ -127,7 +127,7 @@ class RigidBalloon(Device):
         if p.balloon_friction > 0.0:
             geom.condim = 3
             geom.friction = [p.balloon_friction, 0.0, 0.0]
-        spec.body("balloon").pos = [0.0, 0.0, axial + GAP_M]  # on the closed os's inner face
+        spec.body("balloon").pos = [0.0, 0.0, axial + p.arm_radius_cm / 100.0 + GAP_M]
         angle = np.radians(p.traction_angle_deg)
         # The catheter's pull, in the frame of the site where it leaves the canal.
         spec.add_actuator(name="traction", target="balloon_center", trntype=mujoco.mjtTrn.mjTRN_SITE,
