@@ -39,17 +39,19 @@ def label(geometry: Mapping[str, Any]) -> str:
 
 def plan(config: Mapping[str, Any] | None) -> tuple[list[dict[str, Any]], list[float]]:
     """Geometries and tractions (kg) from a ``[balloons]`` table, or the defaults."""
-    table = dict((config or {}).get("balloons", {}))
+    table = (config or {}).get("balloons", {})
+    if not isinstance(table, dict):
+        raise ParameterError(f"balloons = {table!r}: must be a table [balloons]")
     unknown = set(table) - {"geometries", "traction_kg"}
     if unknown:
         raise ParameterError(f"[balloons] key {sorted(unknown)[0]!r}: expected geometries, traction_kg")
     geometries = table.get("geometries", list(DEFAULT_GEOMETRIES))
     tractions = table.get("traction_kg", list(DEFAULT_TRACTION_KG))
-    if not isinstance(geometries, list) or not all(isinstance(g, dict) for g in geometries):
-        raise ParameterError("[balloons] geometries: must be a list of inline tables")
-    if not isinstance(tractions, list) or not all(
-            isinstance(t, int | float) and not isinstance(t, bool) for t in tractions):
-        raise ParameterError("[balloons] traction_kg: must be a list of numbers")
+    if not isinstance(geometries, list) or not geometries or not all(isinstance(g, dict) for g in geometries):
+        raise ParameterError("[balloons] geometries: must be a non-empty list of inline tables")
+    if not isinstance(tractions, list) or not tractions or not all(
+            isinstance(t, int | float) and not isinstance(t, bool) and 0 <= t <= 10 for t in tractions):
+        raise ParameterError("[balloons] traction_kg: must be a non-empty list of numbers in [0, 10]")
     return geometries, [float(t) for t in tractions]
 
 

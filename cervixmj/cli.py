@@ -122,7 +122,7 @@ def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
     from cervixmj.simulation import simulate
 
     check_run_dir(args.out)
-    if args.rrd:
+    if args.rrd is not None:
         check_out_file(args.rrd, (".rrd",), "--rrd")
     if args.check:
         _builds(p, args.model)
@@ -134,7 +134,7 @@ def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
 
         traj = simulate(p, args.scenario, args.model, progress=update)
     out = write_run(traj, args.out)
-    if args.rrd:
+    if args.rrd is not None:
         from cervixmj.recording import record
 
         print(f"recording -> {record(traj, args.rrd)} (open with: rerun {args.rrd})")
@@ -281,6 +281,10 @@ def _cluster_kwargs(args: argparse.Namespace) -> dict:
         raise ParameterError(f"--chunk-size {args.chunk_size}: must be at least 1")
     if args.dask_local is not None and not 1 <= args.dask_local <= 256:
         raise ParameterError(f"--dask-local {args.dask_local}: must be in [1, 256]")
+    if args.scheduler is not None:
+        from cervixmj.sweep import check_scheduler
+
+        check_scheduler(args.scheduler)
     return {"scheduler": args.scheduler, "dask_local": args.dask_local,
             "chunk_size": args.chunk_size}
 

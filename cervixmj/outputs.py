@@ -16,6 +16,7 @@ import math
 import os
 import shutil
 import tempfile
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -35,9 +36,18 @@ FILE_MODE = 0o666 & ~_UMASK  # what open() would give; mkstemp alone gives 0600
 RUN_FILES = ("trajectory.csv", "summary.json", "joint_positions.csv")
 
 
+#: Temporary names are short, so that any legal output name still has room for them.
+TMP_PREFIX = ".cervixmj-"
+
+
+def temp_name(path: Path) -> Path:
+    """A hidden sibling of ``path`` for writing it whole before renaming it into place."""
+    return path.with_name(f"{TMP_PREFIX}{os.getpid()}-{abs(hash(path.name)) % 10**8}{path.suffix}")
+
+
 def atomic_write(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=TMP_PREFIX, suffix=".tmp")
     try:
         with os.fdopen(fd, "w", newline="") as fh:
             fh.write(text)
@@ -64,11 +74,21 @@ def _writable(path: Path, what: str) -> None:
                              f"({exc.strerror or exc})") from None
 
 
+def _names_fit(out: Path, what: str) -> None:
+    longest = max((len(part.encode()) for part in out.parts), default=0)
+    if longest > 255:
+        raise ParameterError(f"{what} {str(out)[:40]!r}...: a name in it is {longest} bytes long, "
+                             "more than the 255 a file system allows")
+    if out.is_symlink() and not out.exists():
+        raise ParameterError(f"{what} {str(out)!r}: is a link to {os.readlink(out)!r}, which does not exist")
+
+
 def check_out_dir(path: str | Path, what: str = "--out") -> Path:
     """An output folder: not empty text, not a file, writable."""
     if not str(path).strip():
         raise ParameterError(f"{what} '': name a folder (an empty name would write here)")
     out = Path(path)
+    _names_fit(out, what)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"{what} {str(path)!r}: is a file, not a folder")
     _writable(out, what)
@@ -92,6 +112,7 @@ def check_out_file(path: str | Path, suffixes: Sequence[str], what: str = "--out
     if not str(path).strip():
         raise ParameterError(f"{what} '': name a file")
     out = Path(path)
+    _names_fit(out, what)
     if out.suffix.lower() not in suffixes:
         raise ParameterError(f"{what} {str(path)!r}: must end in {' or '.join(suffixes)}")
     if out.is_dir():
@@ -121,7 +142,14 @@ def csv_text(columns: dict[str, np.ndarray]) -> str:
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
-    data = np.genfromtxt(path, delimiter=",", names=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy only warns on an empty file
+        try:
+            data = np.genfromtxt(path, delimiter=",", names=True)
+        except UserWarning as exc:
+            raise ValueError(f"{Path(path).name}: {exc}") from None
+    if data.dtype.names is None:
+        raise ValueError(f"{Path(path).name}: no header")
     return {name: np.atleast_1d(data[name]) for name in data.dtype.names}
 
 
@@ -143,9 +171,9 @@ def write_run(traj: Trajectory, out_dir: str | Path) -> Path:
     """``out_dir/trajectory.csv``, ``out_dir/summary.json`` (with the full parameters) and,
     for engine runs, ``out_dir/joint_positions.csv`` (MuJoCo's qpos on the same grid, to
     render or record the run later without simulating again)."""
-    out = check_run_dir(out_dir)
+    out = check_run_dir(out_dir).resolve()  # through a link: replace what it points to
     out.parent.mkdir(parents=True, exist_ok=True)
-    new = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.new-"))
+    new = Path(tempfile.mkdtemp(dir=out.parent, prefix=TMP_PREFIX))
     try:
         atomic_write(new / "trajectory.csv", csv_text(traj.columns))
         if traj.qpos is not None:
@@ -155,7 +183,7 @@ def write_run(traj: Trajectory, out_dir: str | Path) -> Path:
         atomic_write(new / "summary.json", json.dumps(_jsonable(traj.summary), indent=2) + "\n")
         os.chmod(new, 0o777 & ~_UMASK)
         if out.exists():  # swap: between the two renames the old run is kept aside whole
-            old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+            old = Path(tempfile.mkdtemp(dir=out.parent, prefix=TMP_PREFIX))
             os.rename(out, old / out.name)
             os.rename(new, out)
             shutil.rmtree(old, ignore_errors=True)
@@ -171,23 +199,31 @@ def load_run(folder: str | Path) -> Trajectory:
     """The Trajectory a run folder holds (``cervixmj simulate --out`` or :func:`write_run`):
     columns, summary, parameters and, where written, the joint positions."""
     folder = Path(folder)
+    where = f"--run {str(folder)!r}"
+    if not folder.is_dir():
+        raise ParameterError(f"{where}: not a folder")
+    for name in ("summary.json", "trajectory.csv"):
+        if not (folder / name).is_file():
+            raise ParameterError(f"{where}: not a run folder ({name} missing)")
     try:
         summary = json.loads((folder / "summary.json").read_text())
         columns = read_csv(folder / "trajectory.csv")
-    except FileNotFoundError as exc:
-        raise ParameterError(f"--run {str(folder)!r}: not a run folder ({Path(exc.filename).name} "
-                             "missing)") from None
-    except (json.JSONDecodeError, ValueError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"--run {str(folder)!r}: unreadable run files ({exc})") from None
-    if not isinstance(summary, dict) or "params" not in summary or "model" not in summary:
-        raise ParameterError(f"--run {str(folder)!r}: summary.json lacks the model or the parameters")
+        joint_file = folder / "joint_positions.csv"
+        joints = read_csv(joint_file) if joint_file.is_file() else None
+    except (OSError, ValueError, UnicodeDecodeError, IndexError) as exc:
+        raise ParameterError(f"{where}: unreadable run files ({exc})") from None
+    if (not isinstance(summary, dict) or not isinstance(summary.get("params"), dict)
+            or summary.get("model") not in variants.REGISTRY):
+        raise ParameterError(f"{where}: summary.json lacks the model or the parameters")
+    if "time_s" not in columns or len(columns["time_s"]) < 2:
+        raise ParameterError(f"{where}: trajectory.csv holds no run (fewer than two rows)")
     p = params_mod.load(overrides=summary["params"], model=summary["model"])
     qpos = None
-    if (folder / "joint_positions.csv").exists():
-        joints = read_csv(folder / "joint_positions.csv")
+    if joints is not None:
         names = joint_names(variants.get(summary["model"]).build(p))
-        if list(joints)[1:] != names:
-            raise ParameterError(f"--run {str(folder)!r}: joint_positions.csv does not match the model")
+        if list(joints)[1:] != names or not np.array_equal(joints.get("time_s"), columns["time_s"]):
+            raise ParameterError(f"{where}: joint_positions.csv does not match the model or the "
+                                 "trajectory's rows")
         qpos = np.column_stack([joints[n] for n in names])
     return Trajectory(columns, summary, p, qpos=qpos)
 

@@ -22,6 +22,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from cervixmj import devices, variants
+from cervixmj.outputs import temp_name
 from cervixmj.render import surface_points
 from cervixmj.trajectory import Trajectory
 
@@ -102,7 +103,7 @@ def record(run: Trajectory, path: str | Path) -> Path:
         raise ValueError("record needs an engine trajectory (cervixmj.simulate)")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.rrd")
+    tmp = temp_name(path)
     rec = rr.RecordingStream("cervixmj", send_properties=False)
     rec.set_log_time_enabled(False)  # induction_time is the only timeline that means anything
     rec.set_log_tick_enabled(False)

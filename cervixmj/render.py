@@ -28,6 +28,7 @@ from PIL import Image, ImageDraw, ImageFont
 from cervixmj import devices, variants
 from cervixmj.drawing import add_capsule, add_triangle
 from cervixmj.model import compile_spec
+from cervixmj.outputs import temp_name
 from cervixmj.simulation import interpolate_qpos
 from cervixmj.trajectory import Trajectory
 
@@ -234,7 +235,7 @@ def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:
 
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
+    tmp = temp_name(out)
     try:
         if fmt == "gif":
             mediapy.write_video(tmp, frames, fps=fps, codec="gif")

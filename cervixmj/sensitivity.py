@@ -12,6 +12,7 @@ values (e.g. no expulsion in part of the space) is reported with how many, and n
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -48,20 +49,41 @@ def problem_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, dict, d
     params_mod.load(base, base=params_mod.defaults(model))
     ranges = parse_ranges(table(cfg, "ranges", "sensitivity file"), "[ranges]", minimum=2)
     n = cfg.get("n", 64)
-    if not isinstance(n, int) or isinstance(n, bool) or n < 2 or n & (n - 1):
-        raise ParameterError(f"n = {n!r}: must be a power of two, at least 2 (Sobol' sequence)")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 2 or n & (n - 1) or n > 2**16:
+        raise ParameterError(f"n = {n!r}: must be a power of two in [2, 65536] (Sobol' sequence)")
     seed = cfg.get("seed", 0)
-    if not isinstance(seed, int) or isinstance(seed, bool):
-        raise ParameterError(f"seed = {seed!r}: must be an integer")
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**32:
+        raise ParameterError(f"seed = {seed!r}: must be an integer in [0, 2^32)")
     outputs = cfg.get("outputs", list(DEFAULT_OUTPUTS))
     if not isinstance(outputs, list) or not outputs or not all(isinstance(o, str) for o in outputs):
         raise ParameterError("outputs: must be a list of summary.json names")
+    known = numeric_outputs(model, scenario, base)
+    for o in outputs:
+        if known is not None and o not in known:
+            close = difflib.get_close_matches(o, known, n=3)
+            raise ParameterError(f"outputs: {o!r} is not a number in this model's summary.json"
+                                 + (f" (did you mean {', '.join(close)}?)" if close else ""))
     second = cfg.get("second_order", False)
     if not isinstance(second, bool):
         raise ParameterError(f"second_order = {second!r}: must be true or false")
     problem = {"num_vars": len(ranges), "names": list(ranges), "bounds": list(ranges.values())}
     return model, scenario, base, problem, {"n": n, "seed": seed, "outputs": outputs,
                                             "second_order": second}
+
+
+def numeric_outputs(model: str, scenario: str, base: dict) -> list[str] | None:
+    """The summary.json names that are numbers for this model and device (from a two-step
+    run of the base), or None when the base cannot run at all."""
+    from cervixmj.simulation import simulate
+
+    try:
+        p = params_mod.load(base, model=model)
+        p = p.replace(max_time_h=2 * p.timestep_s / 3600.0)
+        summary = simulate(p, scenario, model).summary
+    except (ParameterError, RuntimeError):
+        return None
+    return [k for k, v in summary.items()
+            if v is None or (isinstance(v, int | float) and not isinstance(v, bool))]
 
 
 def run(cfg: Mapping[str, Any], out_dir: str | Path, *, chunk_size: int = CHUNK_SIZE,

@@ -168,10 +168,10 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         if error is None:
             error = physical_bounds(layout, params[i], log)
         if error is None:
-            results[i] = finish(layout, params[i], scenario, log, end_reason[i],
-                                time.perf_counter() - tic, engine.steps[i] / max(n_rows[i] - 1, 1),
-                                int(law.discontinuities[i]))
-            results[i].summary["mujoco_warnings"] = sorted(set(messages))
+            run = finish(layout, params[i], scenario, log, end_reason[i], time.perf_counter() - tic,
+                         engine.steps[i] / max(n_rows[i] - 1, 1), int(law.discontinuities[i]))
+            run.summary["mujoco_warnings"] = sorted(set(messages))
+            results[i] = layout.binding.verify(params[i], run.columns, run.summary) or run
         else:
             results[i] = error
         on_finished(sum(r is not None for r in results))

@@ -15,6 +15,7 @@ import hashlib
 import itertools
 import json
 import math
+import re
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -55,6 +56,9 @@ def _grid_values(name: str, values: Any) -> list:
             kinds.add("boolean")
         elif isinstance(v, int | float):
             kinds.add("number")
+            if isinstance(v, int) and abs(v) > 1e300:
+                raise ParameterError(f"[grid] {name!r}: {str(v)[:8]}... ({len(str(v))} digits) is too "
+                                     "large for a number")
         elif isinstance(v, str):
             kinds.add("text")
         else:
@@ -80,7 +84,6 @@ def points_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, list[dic
     if not isinstance(scenario, str) or scenario not in SCENARIOS:
         raise ParameterError(f"sweep scenario = {scenario!r}: must be one of {', '.join(SCENARIOS)}")
     base = dict(table(cfg, "base"))
-    params_mod.load(base, base=params_mod.defaults(model))  # the base itself must be valid
     if ("grid" in cfg) == ("sample" in cfg):
         raise ParameterError("sweep file needs exactly one of [grid] or [sample]")
     if "grid" in cfg:
@@ -96,7 +99,20 @@ def points_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, list[dic
         points = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())]
     else:
         points = _sample_points(table(cfg, "sample"))
+    check_base(base, model, points[0])
     return model, scenario, base, points
+
+
+def check_base(base: dict, model: str, first: dict) -> None:
+    """The base must be valid: alone, or with the first point's values where it leaves a
+    choice to the points (e.g. ``tissue_law = "schedule"`` with the files in the grid)."""
+    try:
+        params_mod.load(base, base=params_mod.defaults(model))
+    except ParameterError as alone:
+        try:
+            params_mod.load(base, overrides=first, base=params_mod.defaults(model))
+        except ParameterError:
+            raise alone from None
 
 
 def _sample_points(sample: Mapping[str, Any]) -> list[dict[str, Any]]:
@@ -108,8 +124,8 @@ def _sample_points(sample: Mapping[str, Any]) -> list[dict[str, Any]]:
     n, seed, method = sample.get("n"), sample.get("seed", 0), sample.get("method", "lhs")
     if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= 1_000_000:
         raise ParameterError(f"[sample] n = {n!r}: must be an integer in [1, 1000000]")
-    if not isinstance(seed, int) or isinstance(seed, bool):
-        raise ParameterError(f"[sample] seed = {seed!r}: must be an integer")
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**63:
+        raise ParameterError(f"[sample] seed = {seed!r}: must be an integer in [0, 2^63)")
     if method not in SAMPLERS:
         raise ParameterError(f"[sample] method = {method!r}: must be one of {', '.join(SAMPLERS)}")
     ranges = parse_ranges(table(sample, "ranges", "[sample]"), "[sample.ranges]", minimum=1)
@@ -266,11 +282,19 @@ def run(cfg: Mapping[str, Any], out_dir: str | Path, *, chunk_size: int = CHUNK_
     return run_sweep(Sweep(*points_from_config(cfg), out_dir, chunk_size), **kwargs)
 
 
+def check_scheduler(address: str) -> None:
+    """A Dask scheduler address, checked before any work: ``tcp://host:port`` or ``host:port``."""
+    if not re.fullmatch(r"((tcp|tls|ucx|ws|wss)://)?\[?[A-Za-z0-9_.:-]+\]?:[0-9]{1,5}", address or ""):
+        raise ParameterError(f"--scheduler {address!r}: expected an address like tcp://host:8786")
+
+
 def run_sweep(sweep: Sweep, *, scheduler: str | None = None, dask_local: int | None = None,
               progress: Callable[[int, int], None] | None = None) -> pa.Table:
     """Run the chunks not yet done; returns the merged table. ``progress(done, total)``
     counts inductions. With ``scheduler`` (an address) or ``dask_local`` (workers of a local
     cluster) the chunks are Dask tasks; otherwise they run here, one batch at a time."""
+    if scheduler is not None:
+        check_scheduler(scheduler)
     todo = sweep.prepare()
     total = len(sweep.points)
     done = total - sum(len(sweep.chunks[k]) for k in todo)
@@ -289,7 +313,12 @@ def run_sweep(sweep: Sweep, *, scheduler: str | None = None, dask_local: int | N
     cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1, processes=True,
                            dashboard_address=None) if dask_local else None
     try:
-        with Client(cluster if cluster is not None else scheduler) as client:
+        try:
+            client = Client(cluster if cluster is not None else scheduler, timeout="30s")
+        except OSError as exc:  # nothing listens there, or it did not answer in time
+            raise RuntimeError(f"cannot reach the Dask scheduler at {scheduler}: "
+                               f"{' '.join(str(exc).split())}") from None
+        with client:
             futures = {client.submit(run_chunk, *args, sweep.chunks[k], 1, pure=False): k for k in todo}
             for future in as_completed(futures):
                 k = futures[future]

@@ -294,3 +294,134 @@ def test_long_runs_are_batched_within_the_log_budget():
     for part in parts:
         longest = max(params[i].max_time_h * 3600 / params[i].timestep_s + 1 for i in part)
         assert len(part) * longest <= MAX_BATCH_STEPS
+
+
+# Found by an adversarial pass (docs/failures.md): each once gave a traceback, a lost row
+# or a wrong success.
+@pytest.mark.parametrize("sets", [["pin_gain=0"],
+                                  ["balloon_fill_ml=1", "balloon_shape=ellipsoid", "balloon_aspect=0.1"]])
+def test_a_balloon_cannot_leave_through_a_lumen_narrower_than_itself(tmp_path, capsys, sets):
+    argv = ["simulate", "--model", "full", "--set", "max_time_h=1.5", "--out", str(tmp_path / "o")]
+    for s in sets:
+        argv += ["--set", s]
+    err = one_line_error(capsys, 1, argv)
+    assert "narrower than its" in err and "went through the cervix wall within a step" in err
+
+
+def schedule_rows(tmp_path, text: str):
+    csv = tmp_path / "k.csv"
+    csv.write_text(text, encoding="utf-8")
+    return str(csv)
+
+
+def test_odd_schedule_files(tmp_path, capsys):
+    ok = schedule_rows(tmp_path, "time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n")
+    k1_only = tmp_path / "arms.csv"
+    arms = ",".join(f"k1_Nm_per_rad_arm{k}" for k in range(4))
+    k1_only.write_text(f"time_s,k1_Nm_per_rad,k2_N_per_m,{arms}\n0,0.05,0,0.05,0.05,0.05,0.05\n")
+    p = defaults("full").replace(tissue_law="schedule", schedule_file=str(k1_only), max_time_h=0.3)
+    assert simulate(p, "pin", "full").summary["end_reason"] == "max_time"  # K2 from the plain column
+    bom = tmp_path / "bom.csv"
+    bom.write_text("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n", encoding="utf-8-sig")
+    assert defaults("quarter").replace(tissue_law="schedule", schedule_file=str(bom)).schedule_file
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    err = one_line_error(capsys, 2, ["simulate", "--set", "tissue_law=schedule", "--set",
+                                     f"schedule_file={empty}", "--out", str(tmp_path / "o")])
+    assert "not a readable CSV" in err
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(f'[base]\nmax_time_h = 0.3\ntissue_law = "schedule"\n[grid]\n'
+                   f'schedule_file = [{json.dumps(ok)}, {json.dumps(str(empty))}]\n')
+    assert main(["sweep", "--config", str(cfg), "--out", str(tmp_path / "sw")]) == 0
+    rows = pq.read_table(tmp_path / "sw" / "results.parquet").to_pylist()
+    assert rows[0]["status"] == "ok" and rows[1]["status"].startswith("ParameterError")
+
+
+@pytest.mark.parametrize("text,fragment", [
+    ("[grid]\npin_gain = [10, 20, 1" + "0" * 320 + "]\n", "too large for a number"),
+    ("[sample]\nn = 2\nseed = -1\n[sample.ranges]\npin_gain = [1, 2]\n", "seed = -1"),
+])
+def test_more_malformed_sweep_files(tmp_path, capsys, text, fragment):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(text)
+    err = one_line_error(capsys, 2, ["sweep", "--config", str(cfg), "--out", str(tmp_path / "o")])
+    assert fragment in err and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("extra,fragment", [
+    ('outputs = ["end_reason"]\n', "'end_reason' is not a number"),
+    ('outputs = ["bogus"]\n', "'bogus' is not a number"),
+    ("n = 1099511627776\n", "must be a power of two in [2, 65536]"),
+    ("seed = -3\n", "seed = -3"),
+])
+def test_malformed_sensitivity_files(tmp_path, capsys, extra, fragment):
+    cfg = tmp_path / "sa.toml"
+    ranges = "[ranges]\npin_gain = [10, 30]\ngravity_m_per_s2 = [9, 10]\n"
+    cfg.write_text('model = "quarter"\n' + extra + ranges)
+    err = one_line_error(capsys, 2, ["sensitivity", "--config", str(cfg), "--out", str(tmp_path / "o")])
+    assert fragment in err and not (tmp_path / "o").exists()
+
+
+def test_a_bad_scheduler_address_is_refused_before_work(tmp_path, capsys):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text("[grid]\npin_gain = [10.0]\n")
+    for address in ("garbage", ""):
+        err = one_line_error(capsys, 2, ["sweep", "--config", str(cfg), "--out", str(tmp_path / "o"),
+                                         "--scheduler", address])
+        assert "expected an address like tcp://host:8786" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_odd_run_folders_are_refused(tmp_path, capsys):
+    from cervixmj import outputs
+
+    good = tmp_path / "good"
+    outputs.write_run(simulate(defaults("full").replace(max_time_h=0.5), "pin", "full"), good)
+    cases = {}
+    for name, damage in {
+            "only_summary": lambda d: (d / "trajectory.csv").unlink(),
+            "joints_short": lambda d: (d / "joint_positions.csv").write_text(
+                "\n".join((d / "joint_positions.csv").read_text().splitlines()[:5]) + "\n"),
+            "params_null": lambda d: (d / "summary.json").write_text(
+                json.dumps({"model": "full", "params": None})),
+            "header_only": lambda d: (d / "trajectory.csv").write_text(
+                (d / "trajectory.csv").read_text().splitlines()[0] + "\n"),
+    }.items():
+        folder = tmp_path / name
+        subprocess.run(["cp", "-r", str(good), str(folder)], check=True)
+        damage(folder)
+        cases[name] = folder
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    cases["a_file"] = afile
+    for name, folder in cases.items():
+        for argv in (["record", "--run", str(folder), "--out", str(tmp_path / "x.rrd")],
+                     ["render", "--run", str(folder), "--out", str(tmp_path / "x.gif"), "--gif"]):
+            err = one_line_error(capsys, 2, argv)
+            assert err.startswith("cervixmj: error: --run"), (name, err)
+    assert not (tmp_path / "x.rrd").exists() and not (tmp_path / "x.gif").exists()
+
+
+def test_balloon_tables_names_links_and_empty_recordings(tmp_path, capsys):
+    for text in ("[balloons]\ngeometries = []\n", "[balloons]\ntraction_kg = []\n", "balloons = [1, 2]\n",
+                 'balloons = "x"\n'):
+        cfg = tmp_path / "b.toml"
+        cfg.write_text(text)
+        one_line_error(capsys, 2, ["balloons", "--config", str(cfg), "--out", str(tmp_path / "b")])
+    long_name = tmp_path / ("b" * 256)
+    assert "more than the 255" in one_line_error(capsys, 2, ["simulate", "--out", str(long_name)])
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    assert "does not exist" in one_line_error(capsys, 2, ["simulate", "--out", str(tmp_path / "dangling")])
+    assert "name a file" in one_line_error(capsys, 2, ["simulate", "--out", str(tmp_path / "r"), "--rrd", ""])
+    assert not (tmp_path / "b").exists() and not (tmp_path / "r").exists()
+
+
+def test_an_output_name_of_255_bytes_and_a_linked_folder_work(tmp_path):
+    from cervixmj import outputs
+
+    run = simulate(defaults("quarter").replace(max_time_h=0.5), "pin")
+    assert outputs.write_run(run, tmp_path / ("b" * 255)).is_dir()
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    outputs.write_run(run, tmp_path / "link")
+    assert (tmp_path / "link").is_symlink() and (tmp_path / "real" / "summary.json").exists()

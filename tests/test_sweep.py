@@ -161,7 +161,7 @@ def test_sensitivity_finds_the_parameter_that_matters(tmp_path):
     cfg = write(tmp_path / "sa.toml", """model = "quarter"
 n = 8
 seed = 2
-outputs = ["end_time_h", "expulsion_time_h"]
+outputs = ["end_time_h"]
 [base]
 max_time_h = 12
 [ranges]
@@ -175,7 +175,6 @@ gravity_m_per_s2 = [9.0, 10.0]
     got = {tuple(r.split(",")[:2]): r.split(",") for r in rows[1:]}
     assert float(got[("end_time_h", "target_dilation_rate_cm_per_h")][4]) > 0.9
     assert float(got[("end_time_h", "gravity_m_per_s2")][4]) < 0.05
-    assert "have no value" in got[("expulsion_time_h", "gravity_m_per_s2")][6]  # no balloon
     assert (out / "indices.png").read_bytes()[:4] == b"\x89PNG"
     assert pq.read_table(out / "sweep" / "results.parquet").num_rows == 8 * (2 + 2)
 

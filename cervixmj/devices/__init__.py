@@ -52,6 +52,11 @@ class Binding:
         """Output columns from the state sampled on the output grid (samples x width)."""
         return {}
 
+    def verify(self, p: Params, columns: dict[str, np.ndarray], summary: dict[str, Any]
+               ) -> RuntimeError | None:
+        """After a finished run: a physically impossible outcome as an error, or None."""
+        return None
+
     def summary(self, state: np.ndarray, held: slice, columns: dict[str, np.ndarray],
                 end_reason: str, end_s: float) -> dict[str, Any]:
         """Summary fields from the per-step state; ``held``: the steps before any end event."""

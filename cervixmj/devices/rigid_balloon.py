@@ -73,6 +73,10 @@ class _BalloonBinding(Binding):
                 f"the contact did not hold at timestep_s = {p.timestep_s:g}; use a smaller timestep")
         return "expelled" if state[2] < -p.cervix_length_cm / 100.0 else None
 
+    def verify(self, p: Params, columns: dict[str, np.ndarray], summary: dict[str, Any]
+               ) -> RuntimeError | None:
+        return _verify(p, columns, summary)
+
     def event_time(self, t_s: np.ndarray, state: np.ndarray, p: Params) -> float:
         return crossing_time(t_s, -state[:, 2], p.cervix_length_cm / 100.0)
 
@@ -93,6 +97,23 @@ class _BalloonBinding(Binding):
             "max_penetration_cm": float(100 * state[:, 4].max()),  # passage included
             "final_balloon_z_cm": float(100 * state[-1, 2]),
         }
+
+
+def _verify(p: Params, columns: dict[str, np.ndarray], summary: dict[str, Any]) -> RuntimeError | None:
+    """A rigid balloon cannot leave through a lumen narrower than its smallest width (less
+    the contact overlap on each side: measured at most 2.4 x the deepest penetration). If it
+    did, it went through the wall within one step, where no contact could see it."""
+    if summary.get("expulsion_time_h") is None:
+        return None
+    lumen_cm = summary["dilation_at_expulsion_cm"] - 2.0 * p.arm_radius_cm  # plates' inner faces
+    width_cm = 200.0 * min(semi_axes_m(p))
+    slack_cm = 3.0 * summary["max_penetration_cm"] + 0.05
+    if lumen_cm >= width_cm - slack_cm:
+        return None
+    return RuntimeError(
+        f"balloon left at t = {summary['expulsion_time_h'] * 3600:.0f} s through a {lumen_cm:.2f} cm "
+        f"lumen, narrower than its {width_cm:.2f} cm: it went through the cervix wall within a step "
+        f"(timestep_s = {p.timestep_s:g}); use a smaller timestep, or stiffer tissue (gains)")
 
 
 class RigidBalloon(Device):

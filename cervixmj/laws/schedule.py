@@ -12,6 +12,7 @@ other stays at zero. docs/laws.md says how far a replay tracks the run it came f
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -31,9 +32,12 @@ COLUMNS = ("time_s", "k1_Nm_per_rad", "k2_N_per_m")
 @functools.lru_cache(maxsize=32)
 def _read(path: str, mtime_ns: int) -> dict[str, np.ndarray]:
     try:
-        data = np.genfromtxt(path, delimiter=",", names=True, encoding="utf-8")
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"parameter schedule_file = {path!r}: not a readable CSV ({exc})") from None
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # numpy only warns on an empty file
+            data = np.genfromtxt(path, delimiter=",", names=True, encoding="utf-8-sig")
+    except (OSError, ValueError, UnicodeDecodeError, IndexError, UserWarning) as exc:
+        raise ParameterError(f"parameter schedule_file = {path!r}: not a readable CSV "
+                             f"({' '.join(str(exc).split())})") from None
     names = data.dtype.names or ()
     missing = [c for c in COLUMNS if c not in names]
     if missing:
@@ -60,14 +64,13 @@ def read_schedule(path: str) -> dict[str, np.ndarray]:
 
 def arm_columns(table: dict[str, np.ndarray], n_arms: int) -> np.ndarray:
     """K per sample, arm and spring (samples x n_arms x 2)."""
-    per_arm = [f"k1_Nm_per_rad_arm{k}" for k in range(n_arms)]
-    if n_arms > 1 and all(c in table for c in per_arm):
-        k1 = np.stack([table[c] for c in per_arm], axis=1)
-        k2 = np.stack([table[f"k2_N_per_m_arm{k}"] for k in range(n_arms)], axis=1)
-    else:
-        k1 = np.repeat(table["k1_Nm_per_rad"][:, None], n_arms, axis=1)
-        k2 = np.repeat(table["k2_N_per_m"][:, None], n_arms, axis=1)
-    return np.stack([k1, k2], axis=-1)
+    def spring(name: str) -> np.ndarray:
+        per_arm = [f"{name}_arm{k}" for k in range(n_arms)]
+        if n_arms > 1 and all(c in table for c in per_arm):  # each spring on its own
+            return np.stack([table[c] for c in per_arm], axis=1)
+        return np.repeat(table[name][:, None], n_arms, axis=1)
+
+    return np.stack([spring("k1_Nm_per_rad"), spring("k2_N_per_m")], axis=-1)
 
 
 class _Run(LawRun):
