@@ -128,7 +128,8 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     law = laws.get(params[0].tissue_law).start(params, scenario, layout.n_arms)
     h = np.array([p.timestep_s for p in params])
     n_max = [int(np.ceil(p.max_time_h * 3600.0 / p.timestep_s - 1e-9)) for p in params]
-    stop_p1 = [p.full_dilation_cm / 200.0 - p.initial_opening_m for p in params]
+    stop_p1 = [p.full_dilation_cm / 200.0 - p.initial_opening_m
+               if "full_dilation" in variant.end_conditions else math.inf for p in params]
     inputs = _Inputs(params)
     rows = np.zeros((nsim, max(n_max) + 1, layout.width))  # every induction's per-step log
     n_rows = np.ones(nsim, dtype=int)

@@ -38,6 +38,8 @@ class Variant:
     customize: Callable[[mujoco.MjSpec, Params], None]  # variant-only MjSpec edits
     parameters: tuple[Param, ...] = ()
     per_arm_outputs: bool = False  # add _armK columns and summary fields
+    #: how its runs end, besides max_time_h and the device's own events (expulsion)
+    end_conditions: tuple[str, ...] = ("full_dilation",)
 
     @property
     def n_arms(self) -> int:
