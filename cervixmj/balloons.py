@@ -30,10 +30,15 @@ DEFAULT_TRACTION_KG = (0.25, 0.5, 1.0)
 
 
 def label(geometry: Mapping[str, Any]) -> str:
+    """A geometry's name: fill and shape, then any other parameter it sets."""
     shape = geometry.get("balloon_shape", "sphere")
     name = f"{geometry.get('balloon_fill_ml', 30.0):g} mL {shape}"
     if shape == "ellipsoid":
         name += f" {geometry.get('balloon_aspect', 1.0):g}:1"
+    for key, value in geometry.items():
+        if key not in ("balloon_shape", "balloon_fill_ml", "balloon_aspect"):
+            name += f" {key.removeprefix('balloon_')} {value:g}" if isinstance(value, float | int) \
+                else f" {key.removeprefix('balloon_')} {value}"
     return name
 
 
@@ -52,6 +57,15 @@ def plan(config: Mapping[str, Any] | None) -> tuple[list[dict[str, Any]], list[f
     if not isinstance(tractions, list) or not tractions or not all(
             isinstance(t, int | float) and not isinstance(t, bool) and 0 <= t <= 10 for t in tractions):
         raise ParameterError("[balloons] traction_kg: must be a non-empty list of numbers in [0, 10]")
+    owned = {s.name for s in rigid_balloon.DEVICE.parameters}
+    for g in geometries:
+        for key in g:
+            if key not in owned:
+                raise ParameterError(f"[balloons] geometries: {key!r} is not a balloon parameter "
+                                     f"({', '.join(sorted(owned))}); set others at the top level")
+    labels = [label(g) for g in geometries]
+    if len(set(labels)) < len(labels):
+        raise ParameterError("[balloons] geometries: two of them are the same geometry")
     return geometries, [float(t) for t in tractions]
 
 
@@ -60,6 +74,9 @@ def run_all(base: Params, geometries: Sequence[Mapping[str, Any]], traction_kg: 
             progress: Callable[[str], None] | None = None) -> str:
     """Simulate every geometry x traction; write runs, the table and the plot; return Markdown."""
     out = Path(out_dir)
+    if base.device != rigid_balloon.DEVICE.name:
+        raise ParameterError(f"parameter device = {base.device!r}: balloons compares rigid balloons "
+                             f"(device = {rigid_balloon.DEVICE.name!r})")
     # Validate every combination before the first run, so bad input writes nothing.
     cases = [(g, kg, base.replace(**g, traction_total_N=kg * G)) for kg in traction_kg for g in geometries]
     rows, curves = [], []
@@ -67,7 +84,13 @@ def run_all(base: Params, geometries: Sequence[Mapping[str, Any]], traction_kg: 
         name = f"{label(geometry)}, {kg:g} kg"
         if progress is not None:
             progress(name)
-        traj = simulate(p, scenario, "full")
+        try:
+            traj = simulate(p, scenario, "full")
+        except RuntimeError as exc:  # a failed run is its own row; the comparison goes on
+            rows.append({"balloon": label(geometry), "traction_kg": kg, "traction_N": p.traction_total_N,
+                         "radial_diameter_cm": 200 * rigid_balloon.semi_axes_m(p)[0],
+                         "end_reason": "failed: " + " ".join(str(exc).split())})
+            continue
         write_run(traj, out / name.replace(" ", "_").replace(",", "").replace(":", "-"))
         s = traj.summary
         rows.append({
@@ -85,6 +108,8 @@ def run_all(base: Params, geometries: Sequence[Mapping[str, Any]], traction_kg: 
             "peak_contact_force_N": s["peak_contact_force_N"],
         })
         curves.append((label(geometry), kg, traj.columns, s))
+    keys = list(next((r for r in rows if "end_time_h" in r), rows[0]))
+    rows = [{k: r.get(k, float("nan")) for k in keys} for r in rows]
     md = write_table(rows, out / "balloons.csv", out / "balloons.md")
     figures.balloon_figure(curves, out / "balloons.png")
     return md

@@ -297,7 +297,7 @@ def _sweep(args: argparse.Namespace) -> None:
     kwargs = _cluster_kwargs(args)
     check_out_dir(args.out)
     if args.check:
-        bad = sweep.check(cfg)
+        bad = sweep.check(cfg, args.out)
         print(f"ok: the sweep file is valid; {bad[0]} points, {len(bad[1])} of them with bad "
               "parameters (each would be its own error row)")
         for line in bad[1][:10]:

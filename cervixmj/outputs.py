@@ -26,7 +26,7 @@ import numpy as np
 
 from cervixmj import params as params_mod
 from cervixmj import variants
-from cervixmj.parameter import ParameterError
+from cervixmj.parameter import ParameterError, saved_run
 from cervixmj.trajectory import Trajectory
 
 _UMASK = os.umask(0)
@@ -217,7 +217,8 @@ def load_run(folder: str | Path) -> Trajectory:
         raise ParameterError(f"{where}: summary.json lacks the model or the parameters")
     if "time_s" not in columns or len(columns["time_s"]) < 2:
         raise ParameterError(f"{where}: trajectory.csv holds no run (fewer than two rows)")
-    p = params_mod.load(overrides=summary["params"], model=summary["model"])
+    with saved_run():  # a schedule file it names need not exist any more
+        p = params_mod.load(overrides=summary["params"], model=summary["model"])
     qpos = None
     if joints is not None:
         names = joint_names(variants.get(summary["model"]).build(p))

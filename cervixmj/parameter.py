@@ -8,6 +8,8 @@ editing params.py, and sweeps vary any of them by name.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import math
 from collections.abc import Mapping
@@ -80,6 +82,25 @@ def param(name: str, default: Any, unit: str, doc: str, bounds: Bounds, owner: s
 
 POSITIVE = Bounds(0.0, None, lo_open=True)
 NON_NEGATIVE = Bounds(0.0, None)
+
+
+#: Whether files that parameters name (a schedule) must exist and read: not for a saved
+#: run read back to be rendered or recorded, which needs no new simulation.
+_FILES_CHECKED = contextvars.ContextVar("files_checked", default=True)
+
+
+def files_checked() -> bool:
+    return _FILES_CHECKED.get()
+
+
+@contextlib.contextmanager
+def saved_run():
+    """Read parameters of a finished run: files they name need not exist any more."""
+    token = _FILES_CHECKED.set(False)
+    try:
+        yield
+    finally:
+        _FILES_CHECKED.reset(token)
 
 
 def lookup(registry: Mapping[str, T], kind: str, name: str) -> T:

@@ -228,6 +228,8 @@ def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:
     out = Path(out)
     if fmt == "frames":
         out.mkdir(parents=True, exist_ok=True)
+        for old in out.glob("frame_*.png"):  # a previous render's frames would mix in
+            old.unlink()
         for n, frame in enumerate(frames):
             mediapy.write_image(out / f"frame_{n:05d}.png", frame)
         return out

@@ -13,8 +13,9 @@ from typing import Any
 
 from cervixmj import figures, reference, smith2013
 from cervixmj.control import SCENARIOS
+from cervixmj.laws import rate_feedback
 from cervixmj.outputs import write_run, write_table
-from cervixmj.params import Params
+from cervixmj.params import ParameterError, Params
 from cervixmj.simulation import simulate
 
 QUANTITIES = ("final_dilation_cm", "final_effacement_cm", "end_time_h", "plateau_rate_cm_per_h",
@@ -41,6 +42,9 @@ def reproduce(p: Params, out_dir: str | Path,
               progress: Callable[[str], None] | None = None) -> tuple[str, dict[str, Any]]:
     """Run all three scenarios; returns the Markdown table and the runs by scenario."""
     out = Path(out_dir)
+    if p.tissue_law != rate_feedback.LAW.name:
+        raise ParameterError(f"parameter tissue_law = {p.tissue_law!r}: the paper's scenarios and "
+                             "their reference are the rate-feedback law")
     runs = {}
     for scenario in SCENARIOS:
         if progress is not None:

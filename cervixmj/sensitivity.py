@@ -114,6 +114,9 @@ def run(cfg: Mapping[str, Any], out_dir: str | Path, *, chunk_size: int = CHUNK_
                          "S1_conf": float(si["S1_conf"][k]), "ST": float(si["ST"][k]),
                          "ST_conf": float(si["ST_conf"][k]), "note": ""})
         bars[output] = (problem["names"], si)
+    if not bars:
+        raise RuntimeError(f"no output had a value in every induction, so no index could be computed "
+                           f"(statuses in {out / 'sweep' / 'results.csv'})")
     md = write_table(rows, out / "indices.csv", out / "indices.md")
     figures.sensitivity_figure(bars, out / "indices.png")
     return md

@@ -86,8 +86,8 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
     for i, p in enumerate(params):  # a model that cannot be built fails alone
         try:
             built.append((i, variant.build(p)))
-        except ParameterError:
-            raise
+        except ParameterError as exc:  # e.g. a device the variant does not take
+            results[i] = exc
         except Exception as exc:
             results[i] = RuntimeError(f"the model could not be built from these parameters: "
                                       f"{_one_line(exc)}")
@@ -127,7 +127,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     nsim, blocks, binding = len(params), layout.blocks, layout.binding
     law = laws.get(params[0].tissue_law).start(params, scenario, layout.n_arms)
     h = np.array([p.timestep_s for p in params])
-    n_max = [int(np.ceil(p.max_time_h * 3600.0 / p.timestep_s - 1e-9)) for p in params]
+    n_max = [max(1, int(np.ceil(p.max_time_h * 3600.0 / p.timestep_s - 1e-9))) for p in params]
     stop_p1 = [p.full_dilation_cm / 200.0 - p.initial_opening_m
                if "full_dilation" in variant.end_conditions else math.inf for p in params]
     inputs = _Inputs(params)

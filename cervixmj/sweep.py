@@ -145,17 +145,29 @@ def parse_ranges(table: Mapping[str, Any], section: str, minimum: int) -> dict[s
         raise ParameterError(f"{section} must name at least {minimum} parameter(s) = [low, high]")
     for name, r in ranges.items():
         params_mod.check_name(name)
+        spec = params_mod.PARAMS[name]
+        if spec.bounds.choices or spec.bounds.text:
+            raise ParameterError(f"{section} {name}: not a number; a range needs a numeric parameter")
         if (not isinstance(r, list) or len(r) != 2
                 or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in r)
                 or not r[0] < r[1]):
             raise ParameterError(f"{section} {name} = {r!r}: must be [low, high] with low < high")
+        for end in r:  # both ends inside the parameter's own range
+            spec.check(float(end))
     return {name: [float(r[0]), float(r[1])] for name, r in ranges.items()}
 
 
 def _plan_id(model: str, scenario: str, base: dict, points: list[dict]) -> str:
-    text = json.dumps({"model": model, "scenario": scenario, "base": base, "points": points},
-                      sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    """What the sweep computes: its settings, and the contents of every file they name (a
+    schedule edited between two runs of a sweep makes it a different sweep)."""
+    digest = hashlib.sha256(json.dumps({"model": model, "scenario": scenario, "base": base,
+                                        "points": points}, sort_keys=True, default=str).encode())
+    paths = {name for name, spec in params_mod.PARAMS.items() if spec.bounds.text}
+    files = {v for d in (base, *points) for k, v in d.items() if k in paths and isinstance(v, str)}
+    for name in sorted(files):
+        path = Path(name)
+        digest.update(path.read_bytes() if path.is_file() else b"(missing)")
+    return digest.hexdigest()[:16]
 
 
 def result_row(index: int, varied: dict[str, Any], outcome: Any) -> dict[str, Any]:
@@ -171,13 +183,17 @@ def result_row(index: int, varied: dict[str, Any], outcome: Any) -> dict[str, An
     return row
 
 
-def check(cfg: Mapping[str, Any]) -> tuple[int, list[str]]:
-    """(number of points, one line per point whose parameters are bad) of a sweep file."""
-    model, _, base, points = points_from_config(cfg)
+def check(cfg: Mapping[str, Any], out_dir: str | Path | None = None) -> tuple[int, list[str]]:
+    """(number of points, one line per point whose parameters are bad) of a sweep file; with
+    ``out_dir``, also whether that folder can take it (new, or this very sweep to resume)."""
+    model, scenario, base, points = points_from_config(cfg)
+    if out_dir is not None:
+        Sweep(model, scenario, base, points, out_dir).check_plan()
     bad = []
+    variant = variants.get(model)
     for index, varied in enumerate(points):
         try:
-            params_mod.load(base, overrides=varied, base=params_mod.defaults(model))
+            variant.check(params_mod.load(base, overrides=varied, base=params_mod.defaults(model)))
         except ParameterError as exc:
             bad.append(f"induction {index}: {exc}")
     return len(points), bad
@@ -250,11 +266,14 @@ class Sweep:
     def prepare(self) -> list[int]:
         """Create or check the folder; the chunks still to run."""
         plan = self.out / "plan.json"
-        if plan.exists():
-            old = json.loads(plan.read_text())
-            if old.get("plan_id") != self.plan_id or old.get("chunk_size") != self.chunk_size:
-                raise ParameterError(f"{self.out} holds a different sweep (plan {old.get('plan_id')}); "
-                                     "use another --out or delete it")
+        if self.check_plan():
+            for k in range(len(self.chunks)):  # a damaged chunk is run again
+                path = self.chunk_path(k)
+                if path.exists():
+                    try:
+                        pq.read_metadata(path)
+                    except Exception:
+                        path.unlink()
         else:
             atomic_write(plan, json.dumps({"plan_id": self.plan_id, "chunk_size": self.chunk_size,
                                             "model": self.model, "scenario": self.scenario,
@@ -262,6 +281,28 @@ class Sweep:
                                            indent=2) + "\n")
         (self.out / "chunks").mkdir(parents=True, exist_ok=True)
         return [k for k in range(len(self.chunks)) if not self.chunk_path(k).exists()]
+
+    def check_plan(self) -> bool:
+        """Whether the folder already holds this sweep; ParameterError if another one."""
+        plan = self.out / "plan.json"
+        if not plan.exists():
+            if self.out.is_dir() and any(self.out.iterdir()):
+                raise ParameterError(f"--out {str(self.out)!r}: holds files but no sweep; use a new or "
+                                     "empty folder")
+            return False
+        try:
+            old = json.loads(plan.read_text())
+            old_id, old_chunk = old.get("plan_id"), old.get("chunk_size")
+        except (OSError, ValueError, AttributeError):
+            raise ParameterError(f"--out {str(self.out)!r}: holds a damaged sweep (plan.json "
+                                 "unreadable); use another --out or delete it") from None
+        if old_id != self.plan_id:
+            raise ParameterError(f"--out {str(self.out)!r}: holds a different sweep (its settings or "
+                                 "the files they name changed); use another --out or delete it")
+        if old_chunk != self.chunk_size:
+            raise ParameterError(f"--out {str(self.out)!r}: holds this sweep in chunks of {old_chunk}; "
+                                 f"run it again with --chunk-size {old_chunk}")
+        return True
 
     def save_chunk(self, k: int, rows: list[dict[str, Any]]) -> None:
         _write_table(_table(rows), self.chunk_path(k))

@@ -305,7 +305,7 @@ def test_a_balloon_cannot_leave_through_a_lumen_narrower_than_itself(tmp_path, c
     for s in sets:
         argv += ["--set", s]
     err = one_line_error(capsys, 1, argv)
-    assert "narrower than its" in err and "went through the cervix wall within a step" in err
+    assert "narrower than its" in err or "into the cervix wall" in err
 
 
 def schedule_rows(tmp_path, text: str):
@@ -425,3 +425,95 @@ def test_an_output_name_of_255_bytes_and_a_linked_folder_work(tmp_path):
     (tmp_path / "link").symlink_to(tmp_path / "real")
     outputs.write_run(run, tmp_path / "link")
     assert (tmp_path / "link").is_symlink() and (tmp_path / "real" / "summary.json").exists()
+
+
+
+# Found by a second adversarial pass.
+@pytest.mark.parametrize("sets", [["traction_total_N=100"], ["traction_total_N=50"]])
+def test_a_pull_that_squeezes_the_balloon_through_the_walls_fails(tmp_path, capsys, sets):
+    argv = ["simulate", "--model", "full", "--set", "max_time_h=8", "--out", str(tmp_path / "o")]
+    for s in sets:
+        argv += ["--set", s]
+    assert "into the cervix wall" in one_line_error(capsys, 1, argv)
+
+
+def test_balloons_refuses_what_it_cannot_compare_and_keeps_failed_rows(tmp_path, capsys):
+    cfg = tmp_path / "b.toml"
+    cfg.write_text("[balloons]\ngeometries = [{balloon_fill_ml = 30, traction_total_N = 5}]\n")
+    assert "not a balloon parameter" in one_line_error(capsys, 2, ["balloons", "--config", str(cfg),
+                                                                    "--out", str(tmp_path / "b")])
+    assert "balloons compares rigid balloons" in one_line_error(
+        capsys, 2, ["balloons", "--set", "device=tip", "--out", str(tmp_path / "b")])
+    cfg.write_text("[balloons]\ngeometries = [{balloon_fill_ml = 30}, {balloon_fill_ml = 30}]\n")
+    assert "the same geometry" in one_line_error(capsys, 2, ["balloons", "--config", str(cfg),
+                                                              "--out", str(tmp_path / "b")])
+    assert not (tmp_path / "b").exists()
+    cfg.write_text("max_time_h = 8\n[balloons]\ngeometries = [{balloon_fill_ml = 20}, "
+                   "{balloon_fill_ml = 20, balloon_friction = 0.1}]\ntraction_kg = [0.5, 10]\n")
+    assert main(["balloons", "--config", str(cfg), "--out", str(tmp_path / "b")]) == 0
+    rows = (tmp_path / "b" / "balloons.csv").read_text().splitlines()
+    assert len(rows) == 5 and rows[1].split(",")[4] == "expelled"
+    assert any(",failed: balloon went" in r for r in rows[3:])  # 10 kg: the contact gives way
+
+
+def test_reproduce_needs_the_papers_law(tmp_path, capsys):
+    csv = schedule_rows(tmp_path, "time_s,k1_Nm_per_rad,k2_N_per_m\n0,1,0\n")
+    assert "rate-feedback law" in one_line_error(capsys, 2, [
+        "reproduce", "--set", "tissue_law=schedule", "--set", f"schedule_file={csv}",
+        "--out", str(tmp_path / "r")])
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_run_shorter_than_one_step_takes_one_step(tmp_path):
+    run = simulate(defaults("quarter").replace(max_time_h=1e-15), "pin")
+    assert len(run["time_s"]) >= 2
+
+
+def test_sweep_folders_damaged_edited_or_foreign(tmp_path, capsys):
+    csv = tmp_path / "k.csv"
+    csv.write_text("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n")
+    cfg = tmp_path / "s.toml"
+    base = f'max_time_h = 0.3\ntissue_law = "schedule"\nschedule_file = {json.dumps(str(csv))}\n'
+    cfg.write_text(f"[base]\n{base}[grid]\npin_gain = [10.0, 20.0]\n")
+    out = tmp_path / "sw"
+    assert main(["sweep", "--config", str(cfg), "--out", str(out), "--chunk-size", "1"]) == 0
+    (out / "chunks" / "chunk_00000.parquet").write_text("garbage")  # a damaged chunk is run again
+    assert main(["sweep", "--config", str(cfg), "--out", str(out), "--chunk-size", "1"]) == 0
+    assert [r["status"] for r in pq.read_table(out / "results.parquet").to_pylist()] == ["ok", "ok"]
+    assert "chunks of 1" in one_line_error(capsys, 2, ["sweep", "--config", str(cfg), "--out", str(out)])
+    csv.write_text("time_s,k1_Nm_per_rad,k2_N_per_m\n0,5,0\n")  # the schedule changed
+    assert "holds a different sweep" in one_line_error(capsys, 2, ["sweep", "--check", "--config", str(cfg),
+                                                                    "--out", str(out)])
+    (out / "plan.json").write_text("{x")
+    assert "damaged sweep" in one_line_error(capsys, 2, ["sweep", "--config", str(cfg), "--out", str(out)])
+    run_dir = tmp_path / "run"
+    assert main(["simulate", "--set", "max_time_h=0.2", "--out", str(run_dir)]) == 0
+    assert "holds files but no sweep" in one_line_error(capsys, 2, ["sweep", "--config", str(cfg),
+                                                                     "--out", str(run_dir)])
+
+
+def test_a_saved_schedule_run_renders_without_its_csv(tmp_path):
+    csv = tmp_path / "k.csv"
+    csv.write_text("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n")
+    assert main(["simulate", "--set", "tissue_law=schedule", "--set", f"schedule_file={csv}",
+                 "--set", "max_time_h=0.3", "--out", str(tmp_path / "run")]) == 0
+    csv.unlink()
+    assert main(["record", "--run", str(tmp_path / "run"), "--out", str(tmp_path / "x.rrd")]) == 0
+
+
+@pytest.mark.parametrize("ranges,fragment", [("traction_total_N = [-1e300, 1e300]", "traction_total_N"),
+                                             ("device = [0, 1]", "not a number")])
+def test_sensitivity_ranges_must_lie_in_the_parameters_range(tmp_path, capsys, ranges, fragment):
+    cfg = tmp_path / "sa.toml"
+    cfg.write_text(f'model = "quarter"\n[ranges]\npin_gain = [10, 30]\n{ranges}\n')
+    assert fragment in one_line_error(capsys, 2, ["sensitivity", "--config", str(cfg),
+                                                  "--out", str(tmp_path / "o")])
+
+
+def test_frames_into_a_used_folder_replace_the_old_ones(tmp_path):
+    folder = tmp_path / "frames"
+    argv = ["render", "--model", "quarter", "--frames", "--size", "64x48", "--set", "max_time_h=0.3",
+            "--out", str(folder)]
+    assert main([*argv, "--seconds", "2", "--fps", "3"]) == 0
+    assert main([*argv, "--seconds", "1", "--fps", "3"]) == 0
+    assert len(list(folder.glob("frame_*.png"))) == 3

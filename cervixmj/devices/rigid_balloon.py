@@ -30,8 +30,9 @@ FRAGMENT_XML = MODELS_DIR / "rigid_balloon.xml"
 #: The balloon starts resting on the closed inner os, 10 um into it, so that its contacts
 #: exist from the first step (a 10 s step from rest would otherwise carry it through).
 GAP_M = -1e-5
-#: A contact this deep means the balloon went through a wall within a step (tunnelling).
-TUNNEL_DEPTH_M = 0.0025
+#: A contact this deep means the contact did not hold at this timestep: the walls gave way
+#: by a millimetre (the defaults stay under 0.05 cm; docs/full-model.md).
+TUNNEL_DEPTH_M = 0.001
 OWNER = "rigid_balloon"
 COLOR = (242, 217, 77)
 
@@ -95,19 +96,24 @@ class _BalloonBinding(Binding):
             # shorter than a step, whose forces depend on the step size (docs/full-model.md).
             "peak_contact_force_N": float(state[held, 3].max()),
             "max_penetration_cm": float(100 * state[:, 4].max()),  # passage included
-            "final_balloon_z_cm": float(100 * state[-1, 2]),
+            "final_balloon_z_cm": float(columns["balloon_z_cm"][-1]),  # at the end time
         }
 
 
 def _verify(p: Params, columns: dict[str, np.ndarray], summary: dict[str, Any]) -> RuntimeError | None:
     """A rigid balloon cannot leave through a lumen narrower than its smallest width (less
-    the contact overlap on each side: measured at most 2.4 x the deepest penetration). If it
+    the contact overlap on each side: measured at most 2.4 x the deepest penetration on the
+    README's balloons, so 2.5 x and 0.2 mm are allowed). If it
     did, it went through the wall within one step, where no contact could see it."""
     if summary.get("expulsion_time_h") is None:
         return None
-    lumen_cm = summary["dilation_at_expulsion_cm"] - 2.0 * p.arm_radius_cm  # plates' inner faces
+    # The lumen across each pair of opposite arms (arms 0+2, 1+3; or the mean dilation), less
+    # the plates' inner faces.
+    across = [(columns[f"dilation_cm_arm{a}"][-1] + columns[f"dilation_cm_arm{b}"][-1]) / 2.0
+              for a, b in ((0, 2), (1, 3)) if f"dilation_cm_arm{b}" in columns]
+    lumen_cm = min(across or [summary["dilation_at_expulsion_cm"]]) - 2.0 * p.arm_radius_cm
     width_cm = 200.0 * min(semi_axes_m(p))
-    slack_cm = 3.0 * summary["max_penetration_cm"] + 0.05
+    slack_cm = 2.5 * summary["max_penetration_cm"] + 0.02
     if lumen_cm >= width_cm - slack_cm:
         return None
     return RuntimeError(

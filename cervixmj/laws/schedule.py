@@ -21,7 +21,7 @@ import numpy as np
 
 from cervixmj import control
 from cervixmj.laws import LawRun, Probe, TissueLaw
-from cervixmj.parameter import Bounds, ParameterError, param
+from cervixmj.parameter import Bounds, ParameterError, files_checked, param
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -106,7 +106,7 @@ class Schedule(TissueLaw):
     )
 
     def check(self, p: Params) -> None:
-        if p.tissue_law == self.name:
+        if p.tissue_law == self.name and files_checked():
             if not p.schedule_file:
                 raise ParameterError("parameter schedule_file = '': tissue_law = 'schedule' needs "
                                      "a CSV of time_s, k1_Nm_per_rad, k2_N_per_m")
