@@ -364,6 +364,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("cervixmj: interrupted; " + ("run the same command again to resume" if resumable
               else "files already complete are kept, nothing is half-written"), file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `cervixmj params | head`: the reader has all it wanted
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python flushes stdout at exit)
+        return 0
     except OSError as exc:  # the disk, not the model: full, removed, read-only
         print(f"cervixmj: run failed: cannot write {exc.filename or ''}: {exc.strerror or exc}",
               file=sys.stderr)

@@ -517,3 +517,9 @@ def test_frames_into_a_used_folder_replace_the_old_ones(tmp_path):
     assert main([*argv, "--seconds", "2", "--fps", "3"]) == 0
     assert main([*argv, "--seconds", "1", "--fps", "3"]) == 0
     assert len(list(folder.glob("frame_*.png"))) == 3
+
+
+def test_a_closed_pipe_is_not_an_error():
+    proc = subprocess.run(f"{sys.executable} -m cervixmj.cli params | head -1", shell=True,
+                          capture_output=True, text=True)
+    assert proc.stdout.startswith("name") and proc.stderr == ""
