@@ -324,6 +324,9 @@ def test_odd_schedule_files(tmp_path, capsys):
     bom = tmp_path / "bom.csv"
     bom.write_text("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n", encoding="utf-8-sig")
     assert defaults("quarter").replace(tissue_law="schedule", schedule_file=str(bom)).schedule_file
+    quoted = tmp_path / "quoted.csv"
+    quoted.write_text('"time_s","k1_Nm_per_rad","k2_N_per_m"\r\n"0","0.05","0"\r\n')
+    assert defaults("quarter").replace(tissue_law="schedule", schedule_file=str(quoted)).schedule_file
     empty = tmp_path / "empty.csv"
     empty.write_text("")
     err = one_line_error(capsys, 2, ["simulate", "--set", "tissue_law=schedule", "--set",

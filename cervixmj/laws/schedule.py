@@ -11,8 +11,8 @@ other stays at zero. docs/laws.md says how far a replay tracks the run it came f
 
 from __future__ import annotations
 
+import csv
 import functools
-import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -31,19 +31,27 @@ COLUMNS = ("time_s", "k1_Nm_per_rad", "k2_N_per_m")
 
 @functools.lru_cache(maxsize=32)
 def _read(path: str, mtime_ns: int) -> dict[str, np.ndarray]:
+    where = f"parameter schedule_file = {path!r}"
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # numpy only warns on an empty file
-            data = np.genfromtxt(path, delimiter=",", names=True, encoding="utf-8-sig")
-    except (OSError, ValueError, UnicodeDecodeError, IndexError, UserWarning) as exc:
-        raise ParameterError(f"parameter schedule_file = {path!r}: not a readable CSV "
-                             f"({' '.join(str(exc).split())})") from None
-    names = data.dtype.names or ()
+        with open(path, newline="", encoding="utf-8-sig") as fh:  # quoted fields, a BOM, CRLF
+            rows = [r for r in csv.reader(fh) if any(cell.strip() for cell in r)]
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ParameterError(f"{where}: not a readable CSV ({' '.join(str(exc).split())})") from None
+    if not rows:
+        raise ParameterError(f"{where}: not a readable CSV (empty file)")
+    names = tuple(cell.strip() for cell in rows[0])
+    try:
+        values = np.array([[float(cell) for cell in r] for r in rows[1:]], dtype=float)
+    except ValueError:
+        raise ParameterError(f"{where}: empty, or a non-numeric value") from None
+    if values.ndim != 2 or values.shape[1:] != (len(names),):
+        raise ParameterError(f"{where}: empty, or rows of different lengths")
+    data = {n: values[:, j] for j, n in enumerate(names)}
     missing = [c for c in COLUMNS if c not in names]
     if missing:
         raise ParameterError(f"parameter schedule_file = {path!r}: needs the columns "
                              f"{', '.join(COLUMNS)} (missing {', '.join(missing)})")
-    table = {n: np.atleast_1d(np.asarray(data[n], dtype=float)) for n in names}
+    table = data
     t = table["time_s"]
     if len(t) < 1 or not all(np.isfinite(v).all() for k, v in table.items() if k.startswith(("time_s", "k"))):
         raise ParameterError(f"parameter schedule_file = {path!r}: empty, or a non-numeric value")
