@@ -380,5 +380,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def console() -> None:
+    """The `cervixmj` command. After Ctrl-C the process ends at once: MuJoCo's batch thread
+    pool, torn down while a step was interrupted, can abort the interpreter's own exit."""
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()
