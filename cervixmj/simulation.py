@@ -165,11 +165,11 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
 
     def stop(i: int, error: Exception | None = None) -> None:
         running[i] = False
-        log = rows[i, : n_rows[i]]
+        log, wall = rows[i, : n_rows[i]], time.perf_counter() - tic
         if error is None:
             error = physical_bounds(layout, params[i], log)
         if error is None:
-            run = finish(layout, params[i], scenario, log, end_reason[i], time.perf_counter() - tic,
+            run = finish(layout, params[i], scenario, log, end_reason[i], wall,
                          engine.steps[i] / max(n_rows[i] - 1, 1), int(law.discontinuities[i]))
             run.summary["mujoco_warnings"] = sorted(set(messages))
             results[i] = layout.binding.verify(params[i], run.columns, run.summary) or run
@@ -183,6 +183,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     desired_steps = law.desired_cm_per_h(t_steps)
     record(0, running, t_steps[0], desired_steps[0], np.zeros((nsim, layout.n_arms, 2)))
     tic, n = time.perf_counter(), 0
+    warned_so_far, no_reset = 0, np.zeros(nsim, dtype=bool)
     live = list(range(nsim))  # the inductions still running, as running[] says
     while live:
         n += 1
@@ -196,7 +197,9 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         if on_time is not None and n % 500 == 0:
             on_time(float(t[0]))
         opening = (np.add.reduce(engine.qpos[:, dof_p1], axis=1) / layout.n_arms).tolist()
-        reset = np.abs(engine.clock() - t) > 1e-6 * h  # MuJoCo restarts a run that blew up
+        # MuJoCo restarts a run that blew up, and warns when it does: then look at the clocks.
+        reset = np.abs(engine.clock() - t) > 1e-6 * h if len(messages) != warned_so_far else no_reset
+        warned_so_far = len(messages)
         for i in live.copy():
             if failed[i]:
                 stop(i, RuntimeError(f"controller did not converge at t = {t[i]:.0f} s (timestep_s = "
