@@ -15,6 +15,7 @@ from typing import Any
 from cervixmj import figures
 from cervixmj.devices import rigid_balloon
 from cervixmj.outputs import write_run, write_table
+from cervixmj.parameter import one_line
 from cervixmj.params import ParameterError, Params
 from cervixmj.simulation import simulate
 
@@ -89,7 +90,7 @@ def run_all(base: Params, geometries: Sequence[Mapping[str, Any]], traction_kg: 
         except RuntimeError as exc:  # a failed run is its own row; the comparison goes on
             rows.append({"balloon": label(geometry), "traction_kg": kg, "traction_N": p.traction_total_N,
                          "radial_diameter_cm": 200 * rigid_balloon.semi_axes_m(p)[0],
-                         "end_reason": "failed: " + " ".join(str(exc).split())})
+                         "end_reason": "failed: " + one_line(exc)})
             continue
         write_run(traj, out / name.replace(" ", "_").replace(",", "").replace(":", "-"))
         s = traj.summary

@@ -18,6 +18,7 @@ from tqdm import tqdm
 from cervixmj import params as params_mod
 from cervixmj import variants
 from cervixmj.control import SCENARIOS
+from cervixmj.parameter import one_line
 from cervixmj.params import ParameterError
 
 
@@ -37,16 +38,11 @@ def _add_cluster_args(p: argparse.ArgumentParser) -> None:
                    help="inductions per batch and per Dask task (default 64)")
 
 
-def _one_line(exc: BaseException) -> str:
-    """An error message as one line, whatever text it quotes."""
-    return " ".join(str(exc).split())
-
-
 class _Parser(argparse.ArgumentParser):
     """argparse, with its usage errors as one line (like every other error) and exit 2."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"cervixmj: error: {self.prog}: {' '.join(message.split())} "
+        self.exit(2, f"cervixmj: error: {self.prog}: {one_line(message)} "
                      f"(see {self.prog} --help)\n")
 
 
@@ -156,7 +152,7 @@ def _builds(p: params_mod.Params, model: str) -> None:
         raise
     except Exception as exc:
         raise ParameterError(f"the {model} model cannot be built from these parameters: "
-                             f"{' '.join(str(exc).split())}") from None
+                             f"{one_line(exc)}") from None
 
 
 def _reproduce(args: argparse.Namespace, p: params_mod.Params) -> None:
@@ -354,10 +350,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         COMMANDS[args.command](args)
     except ParameterError as exc:
-        print(f"cervixmj: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"cervixmj: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # a failed run or no OpenGL: say why, write nothing more
-        print(f"cervixmj: run failed: {_one_line(exc)}", file=sys.stderr)
+        print(f"cervixmj: run failed: {one_line(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         resumable = args.command in ("sweep", "sensitivity")
@@ -374,7 +370,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:
         if os.environ.get("CERVIXMJ_DEBUG"):
             raise
-        print(f"cervixmj: internal error: {type(exc).__name__}: {_one_line(exc)} "
+        print(f"cervixmj: internal error: {type(exc).__name__}: {one_line(exc)} "
               "(a bug: please report it; CERVIXMJ_DEBUG=1 shows the traceback)", file=sys.stderr)
         return 1
     return 0

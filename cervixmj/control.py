@@ -9,6 +9,8 @@ zero. Tissue laws (cervixmj/laws/) and the simulation loop read these; the refer
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,6 +20,12 @@ if TYPE_CHECKING:
 
 SCENARIOS = ("pin", "slide", "both")
 M_PER_S_TO_CM_PER_H = 100.0 * 3600.0
+
+
+def stacked(params: Sequence[Params], *names: str) -> SimpleNamespace:
+    """The named parameters as arrays across inductions, read by the functions below in
+    place of one Params: a batch evaluates its ramps in one call."""
+    return SimpleNamespace(**{n: np.array([getattr(p, n) for p in params]) for n in names})
 
 
 def ramp(t_s: float | np.ndarray, duration_s: float | np.ndarray) -> float | np.ndarray:

@@ -22,6 +22,12 @@ class ParameterError(ValueError):
     """A parameter value, name or file the model cannot use."""
 
 
+def one_line(message: object, limit: int | None = None) -> str:
+    """A message (or an exception's) as one line, whatever text it quotes; cut at ``limit``."""
+    text = " ".join(str(message).split())
+    return text if limit is None or len(text) <= limit else text[: limit - 3] + "..."
+
+
 @dataclasses.dataclass(frozen=True)
 class Bounds:
     lo: float | None = None

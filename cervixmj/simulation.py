@@ -21,7 +21,7 @@ import numpy as np
 
 from cervixmj import control, devices, kinematics, laws, variants
 from cervixmj.engine import Batched, Single
-from cervixmj.parameter import ParameterError
+from cervixmj.parameter import ParameterError, one_line
 from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory, crossing_time, sample_times, summarize
 
@@ -90,7 +90,7 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
             results[i] = exc
         except Exception as exc:
             results[i] = RuntimeError(f"the model could not be built from these parameters: "
-                                      f"{_one_line(exc)}")
+                                      f"{one_line(exc, 300)}")
     failed_builds = len(params) - len(built)
     if built:
         def report(k: int) -> None:
@@ -113,11 +113,6 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
     return results  # type: ignore[return-value]
 
 
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return text if len(text) <= 300 else text[:297] + "..."
-
-
 def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: list[mujoco.MjModel],
                scenario: str, engine_type, nthread: int, on_time: Callable[[float], None] | None,
                on_finished: Callable[[int], None], messages: list[str]) -> list[Trajectory | Exception]:
@@ -130,7 +125,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     n_max = [max(1, int(np.ceil(p.max_time_h * 3600.0 / p.timestep_s - 1e-9))) for p in params]
     stop_p1 = [p.full_dilation_cm / 200.0 - p.initial_opening_m
                if "full_dilation" in variant.end_conditions else math.inf for p in params]
-    inputs = _Inputs(params)
+    inputs = control.stacked(params, "traction_total_N", "traction_ramp_s")
     rows = np.zeros((nsim, max(n_max) + 1, layout.width))  # every induction's per-step log
     n_rows = np.ones(nsim, dtype=int)
     results: list[Trajectory | Exception | None] = [None] * nsim
@@ -179,7 +174,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
 
     # The inputs of every step at once: the ramps are functions of time alone.
     t_steps = np.arange(max(n_max) + 1)[:, None] * h[None, :]
-    traction = binding.share * inputs.traction_N(t_steps)
+    traction = binding.share * control.traction_N(inputs, t_steps)
     desired_steps = law.desired_cm_per_h(t_steps)
     record(0, running, t_steps[0], desired_steps[0], np.zeros((nsim, layout.n_arms, 2)))
     tic, n = time.perf_counter(), 0
@@ -205,7 +200,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
                 stop(i, RuntimeError(f"controller did not converge at t = {t[i]:.0f} s (timestep_s = "
                                      f"{h[i]:g}); use a smaller timestep"))
             elif reset[i]:
-                warned = f" (MuJoCo: {_one_line(messages[-1])})" if messages and nsim == 1 else ""
+                warned = f" (MuJoCo: {one_line(messages[-1], 300)})" if messages and nsim == 1 else ""
                 stop(i, RuntimeError(f"simulation diverged at t = {t[i]:.0f} s: MuJoCo reset the "
                                      f"state{warned}; {likely_cause(params[i])}"))
             else:
@@ -221,17 +216,6 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
             if not running[i]:
                 live.remove(i)
     return results  # type: ignore[return-value]
-
-
-class _Inputs:
-    """The traction's ramp parameters as arrays across inductions (control reads them)."""
-
-    def __init__(self, params: Sequence[Params]):
-        self.traction_total_N = np.array([p.traction_total_N for p in params])
-        self.traction_ramp_s = np.array([p.traction_ramp_s for p in params])
-
-    def traction_N(self, t_s: np.ndarray) -> np.ndarray:
-        return control.traction_N(self, t_s)
 
 
 def likely_cause(p: Params) -> str:

@@ -29,6 +29,7 @@ from cervixmj import params as params_mod
 from cervixmj import variants
 from cervixmj.control import SCENARIOS
 from cervixmj.outputs import atomic_write
+from cervixmj.parameter import one_line
 from cervixmj.params import ParameterError, Params
 
 CHUNK_SIZE = 64
@@ -174,7 +175,7 @@ def result_row(index: int, varied: dict[str, Any], outcome: Any) -> dict[str, An
     """One table row: the point's index and varied parameters, the summary scalars, status."""
     row: dict[str, Any] = {"induction": index, **varied}
     if isinstance(outcome, Exception):
-        row["status"] = " ".join(f"{type(outcome).__name__}: {outcome}".split())  # one line
+        row["status"] = one_line(f"{type(outcome).__name__}: {outcome}")
         return row
     row["status"] = "ok"
     for key, value in outcome.summary.items():
@@ -358,7 +359,7 @@ def run_sweep(sweep: Sweep, *, scheduler: str | None = None, dask_local: int | N
             client = Client(cluster if cluster is not None else scheduler, timeout="30s")
         except OSError as exc:  # nothing listens there, or it did not answer in time
             raise RuntimeError(f"cannot reach the Dask scheduler at {scheduler}: "
-                               f"{' '.join(str(exc).split())}") from None
+                               f"{one_line(exc)}") from None
         with client:
             futures = {client.submit(run_chunk, *args, sweep.chunks[k], 1, pure=False): k for k in todo}
             for future in as_completed(futures):

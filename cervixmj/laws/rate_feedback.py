@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -226,10 +225,7 @@ class _Run(LawRun):
         self.shared = params[0].controller == "shared"
         self.solver = ImplicitLaw(1 if self.shared or n_arms == 1 else n_arms, nsim=self.nsim)
         self.discontinuities = self.solver.discontinuities
-        # The set points as arrays across inductions (control reads them like Params).
-        self.set_points = SimpleNamespace(
-            target_dilation_rate_cm_per_h=np.array([p.target_dilation_rate_cm_per_h for p in params]),
-            rate_ramp_s=np.array([p.rate_ramp_s for p in params]))
+        self.set_points = control.stacked(params, "target_dilation_rate_cm_per_h", "rate_ramp_s")
 
     def desired_cm_per_h(self, t_s: np.ndarray) -> np.ndarray:
         return control.desired_radius_rate_cm_per_h(self.set_points, t_s)

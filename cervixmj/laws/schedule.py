@@ -21,7 +21,7 @@ import numpy as np
 
 from cervixmj import control
 from cervixmj.laws import LawRun, Probe, TissueLaw
-from cervixmj.parameter import Bounds, ParameterError, files_checked, param
+from cervixmj.parameter import Bounds, ParameterError, files_checked, one_line, param
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -36,7 +36,7 @@ def _read(path: str, mtime_ns: int) -> dict[str, np.ndarray]:
         with open(path, newline="", encoding="utf-8-sig") as fh:  # quoted fields, a BOM, CRLF
             rows = [r for r in csv.reader(fh) if any(cell.strip() for cell in r)]
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise ParameterError(f"{where}: not a readable CSV ({' '.join(str(exc).split())})") from None
+        raise ParameterError(f"{where}: not a readable CSV ({one_line(exc)})") from None
     if not rows:
         raise ParameterError(f"{where}: not a readable CSV (empty file)")
     names = tuple(cell.strip() for cell in rows[0])
