@@ -8,6 +8,12 @@ import mujoco
 import numpy as np
 
 
+def hours_minutes(seconds: float) -> str:
+    """An induction time as the read-outs show it: h:mm."""
+    minutes = int(round(seconds / 60.0))
+    return f"{minutes // 60}:{minutes % 60:02d}"
+
+
 def add_triangle(scene: mujoco.MjvScene, a, b, c, rgba) -> None:
     if scene.ngeom >= scene.maxgeom:
         return

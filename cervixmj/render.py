@@ -26,7 +26,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from cervixmj import devices, variants
-from cervixmj.drawing import add_capsule, add_triangle
+from cervixmj.drawing import add_capsule, add_triangle, hours_minutes
 from cervixmj.model import compile_spec
 from cervixmj.outputs import temp_name
 from cervixmj.simulation import interpolate_qpos
@@ -118,18 +118,14 @@ def _hide_near_arms(m: mujoco.MjModel, variant: variants.Variant, side: float) -
             m.geom_rgba[m.geom_bodyid == body, 3] = 0.0
 
 
-def _hm(seconds: float) -> str:
-    minutes = int(round(seconds / 60.0))
-    return f"{minutes // 60}:{minutes % 60:02d}"
-
-
 def overlay_lines(run: Trajectory, t: float) -> list[str]:
     """The trainee's read-out: elapsed time, dilation, effacement, the device's state."""
     cols = run.columns
     times = cols["time_s"]
     dil = float(np.interp(t, times, cols["dilation_cm"]))
     eff = float(np.interp(t, times, cols["effacement_cm"]))
-    lines = [f"Induction time  {_hm(t)} h:mm", f"Dilation  {dil:4.2f} cm    Effacement  {eff:4.2f} cm"]
+    lines = [f"Induction time  {hours_minutes(t)} h:mm",
+             f"Dilation  {dil:4.2f} cm    Effacement  {eff:4.2f} cm"]
     device_line = devices.get(run.device).overlay(run, t)
     if device_line is not None:
         lines.append(device_line)

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from cervixmj.devices import Binding, Device
-from cervixmj.drawing import add_capsule
+from cervixmj.drawing import add_capsule, hours_minutes
 from cervixmj.model import MODELS_DIR, attach_fragment
 from cervixmj.parameter import Bounds, param
 from cervixmj.trajectory import crossing_time
@@ -187,8 +187,7 @@ class RigidBalloon(Device):
         z0, z = cols["balloon_z_cm"][0], float(np.interp(t_s, cols["time_s"], cols["balloon_z_cm"]))
         expelled = run.summary.get("expulsion_time_h")
         if expelled is not None and t_s >= expelled * 3600.0 - 1e-6:
-            minutes = int(round(expelled * 60.0))
-            return f"Balloon expelled at {minutes // 60}:{minutes % 60:02d}"
+            return f"Balloon expelled at {hours_minutes(expelled * 3600.0)}"
         if z0 - z > 0.5:
             return f"Balloon descending: {z0 - z:3.1f} cm below the start"
         return "Balloon pressing on the inner os"
