@@ -175,6 +175,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     # The inputs of every step at once: the ramps are functions of time alone.
     t_steps = np.arange(max(n_max) + 1)[:, None] * h[None, :]
     traction = binding.share * control.traction_N(inputs, t_steps)
+    law.plan(t_steps)
     desired_steps = law.desired_cm_per_h(t_steps)
     record(0, running, t_steps[0], desired_steps[0], np.zeros((nsim, layout.n_arms, 2)))
     tic, n = time.perf_counter(), 0

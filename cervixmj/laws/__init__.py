@@ -5,7 +5,8 @@ A law is chosen by the parameter ``tissue_law`` and looked up here by name; the 
 :class:`TissueLaw` subclass and add one line to ``REGISTRY`` (docs/architecture.md).
 
 Contract, vectorised over the ``nsim`` inductions a loop steps together:
-``start(params, scenario, n_arms)`` returns a :class:`LawRun`; each step the loop has set
+``start(params, scenario, n_arms)`` returns a :class:`LawRun`, which the loop first tells
+every step's time (``plan``); each step the loop has set
 the inputs and saved the state, and calls ``springs(t, desired, probe, ids)`` with the
 set point ``desired_cm_per_h(t)`` gave. ``probe(k, ids)``
 restores the saved state of the inductions ``ids``, sets their springs from ``k``
@@ -37,6 +38,11 @@ class LawRun(ABC):
     def __init__(self, nsim: int):
         self.nsim = nsim
         self.discontinuities = np.zeros(nsim, dtype=int)  # steps with no exact solution
+
+    def plan(self, t_steps: np.ndarray) -> None:
+        """The time of every step (steps x nsim: row n is step n), known before the first;
+        a law whose inputs are functions of time alone may tabulate them here."""
+        return None  # nothing by default
 
     @abstractmethod
     def desired_cm_per_h(self, t_s: np.ndarray) -> np.ndarray:

@@ -90,18 +90,24 @@ class _Run(LawRun):
             table = read_schedule(p.schedule_file)
             self.tables.append((table["time_s"], arm_columns(table, n_arms) * mask))
         self.shape = (n_arms, 2)
+        self.table: np.ndarray | None = None  # K at every step (steps x nsim x n_arms x 2)
+
+    def plan(self, t_steps: np.ndarray) -> None:
+        """K at every step time, interpolated once per spring rather than once a step."""
+        self.table = np.zeros((*t_steps.shape, *self.shape))
+        for i, (times, values) in enumerate(self.tables):
+            flat = values.reshape(len(times), -1)
+            self.table[:, i] = np.stack([np.interp(t_steps[:, i], times, flat[:, j])
+                                         for j in range(flat.shape[1])], axis=-1).reshape(-1, *self.shape)
+        self.step_s = t_steps[1]
 
     def desired_cm_per_h(self, t_s: np.ndarray) -> np.ndarray:
         return np.full(np.shape(t_s), np.nan)  # no set point: the springs are given
 
     def springs(self, t_s: np.ndarray, desired: np.ndarray, probe: Probe, ids: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
-        k = np.zeros((self.nsim, *self.shape))
-        for i in np.nonzero(ids)[0]:
-            times, values = self.tables[i]
-            flat = values.reshape(len(times), -1)
-            k[i] = np.array([np.interp(t_s[i], times, flat[:, j])
-                             for j in range(flat.shape[1])]).reshape(self.shape)
+        n = np.rint(t_s / self.step_s).astype(int)  # step n is at n x timestep
+        k = np.where(ids[:, None, None], self.table[n, np.arange(self.nsim)], 0.0)
         probe(k, ids)
         return k, np.zeros(self.nsim, dtype=bool)
 
