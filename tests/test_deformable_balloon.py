@@ -56,7 +56,7 @@ def test_induction_squeezes_it_through_before_full_dilation_and_converges():
     """A whole induction on the defaults (30 mL, rate feedback, 0.5 kg, 10 s steps split near
     the os), and again at 5 s: it leaves through a lumen narrower than its 3.86 cm, at about
     the narrowest width it was squeezed to, holding its water; halving the step moves the
-    expulsion time by less than 1 % (measured -0.22 %)."""
+    expulsion time by less than 1 % (measured -0.24 %)."""
     runs = [simulate(params(timestep_s=h), "pin", "full") for h in (10.0, 5.0)]
     for r in runs:
         s = r.summary
@@ -65,6 +65,11 @@ def test_induction_squeezes_it_through_before_full_dilation_and_converges():
         assert abs(s["dilation_at_expulsion_cm"] - s["min_balloon_width_cm"]) < 0.1
         assert s["max_volume_error_pct"] <= 2.0
         assert s["balloon_length_at_expulsion_cm"] > s["balloon_width_at_expulsion_cm"]
+        # Each arm's net contact force (the flex's contacts on its wall and rim): a pull on
+        # the axis loads the four alike, and no arm carries more than all contacts together.
+        arms = [s[f"peak_contact_force_N_arm{k}"] for k in range(4)]
+        assert max(arms) / min(arms) < 1.02 and s["peak_arm_contact_force_N"] == max(arms)
+        assert 0.0 < max(arms) <= s["peak_contact_force_N"]
     t10, t5 = (r.summary["expulsion_time_h"] for r in runs)
     assert abs(t5 / t10 - 1.0) < 0.01
     assert {"balloon_width_cm", "balloon_length_cm", "volume_error_pct"} <= set(runs[0].columns)

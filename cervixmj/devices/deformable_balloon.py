@@ -45,6 +45,7 @@ from cervixmj.devices.rigid_balloon import (
     STEP_MOVE_M,
     BalloonBinding,
     RigidBalloon,
+    add_arm_sensors,
     add_traction,
     mass_kg,
     overlay_line,
@@ -421,6 +422,7 @@ class DeformableBalloon(RigidBalloon):
             flex.condim = 3
             flex.friction = [p.balloon_friction, 0.0, 0.0]
         spec.body("balloon").pos = [0.0, 0.0, axial + GAP_M]  # on the closed os's inner face
+        add_arm_sensors(spec, variant)
         add_traction(spec, p)
 
     def bind(self, model: mujoco.MjModel, variant: Variant) -> Binding:

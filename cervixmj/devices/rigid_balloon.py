@@ -68,6 +68,15 @@ def check_fits(p: Params) -> None:
             f"must be in [1, {most:.3g}] for this wall thickness and shape")
 
 
+def add_arm_sensors(spec: mujoco.MjSpec, variant: Variant) -> None:
+    """A netforce contact sensor per arm body (its wall and rim): only a device touches the
+    arms, so every contact it matches is the balloon's, a geom's or a flex's alike."""
+    for k, suffix in enumerate(variant.arm_suffixes):
+        spec.add_sensor(name=f"{PER_ARM_SENSOR}{k}", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                        objtype=mujoco.mjtObj.mjOBJ_BODY, objname="arm" + suffix,
+                        intprm=[2, 3, 1])  # data "force", reduce "netforce", num 1
+
+
 def mass_kg(p: Params) -> float:
     return p.balloon_fill_ml * 1e-3  # water, 1 g/mL
 
@@ -243,11 +252,7 @@ class RigidBalloon(Device):
             geom.condim = 3
             geom.friction = [p.balloon_friction, 0.0, 0.0]
         spec.body("balloon").pos = [0.0, 0.0, axial + GAP_M]  # on the closed os's inner face
-        for k, suffix in enumerate(variant.arm_suffixes):  # the net force on each arm's wall
-            spec.add_sensor(name=f"{PER_ARM_SENSOR}{k}", type=mujoco.mjtSensor.mjSENS_CONTACT,
-                            objtype=mujoco.mjtObj.mjOBJ_GEOM, objname="balloon",
-                            reftype=mujoco.mjtObj.mjOBJ_BODY, refname="arm" + suffix,
-                            intprm=[2, 3, 1])  # data "force", reduce "netforce", num 1
+        add_arm_sensors(spec, variant)
         add_traction(spec, p)
 
     def bind(self, model: mujoco.MjModel, variant: Variant) -> Binding:
