@@ -4,10 +4,12 @@ The induction is simulated once (or read back with ``cervixmj.load_run``); each 
 only sets the recorded joint positions (interpolated to the frame's time) and runs MuJoCo's
 kinematics, so a 30 s video of a 6 h induction costs one simulation and 900 renders. The
 scene is the model variant's scene file (models/scene_*.xml: lights and the named
-cameras), built with the run's own parameters and device; frames show the arms, the
-device (which draws its own extras), the canal and a smooth tissue surface through the
-arms (the paper's "compliant covering", drawn as triangles added to the scene), with a
-text overlay a trainee can read.
+cameras), built with the run's own parameters and device. By default a frame shows the
+anatomy around the arms (cervixmj/anatomy.py), cut open along the camera's plane on the
+``sagittal`` and ``cutaway`` cameras, with labels, a scale bar, the dilation gauge and an
+inset cervicograph (cervixmj/annotate.py); :class:`Extras` turns each off. Frames can be
+split over worker processes, each with its own OpenGL context: a frame depends only on its
+time, so the video is the same bit for bit (docs/rendering.md).
 
 OpenGL: MuJoCo picks its backend from ``MUJOCO_GL`` when it is first imported; importing
 cervixmj first makes that ``egl`` on Linux (cervixmj/__init__.py). :class:`RenderError`
@@ -16,52 +18,60 @@ says so in one line when no backend can be created.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import multiprocessing
 import os
+import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import mujoco
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
 
 from cervixmj import devices, variants
+from cervixmj.anatomy import Anatomy, theta_field
+from cervixmj.annotate import Annotator, Label, px_per_cm_at
 from cervixmj.drawing import add_capsule, add_triangle, hours_minutes
 from cervixmj.model import compile_spec
 from cervixmj.outputs import temp_name
 from cervixmj.simulation import interpolate_qpos
 from cervixmj.trajectory import Trajectory
 
-CAMERAS = ("oblique", "side", "below", "cutaway")
+CAMERAS = ("sagittal", "oblique", "side", "below", "cutaway")
+#: the cameras whose near half of the tissue (and near arms) is left out
+CUTAWAYS = ("sagittal", "cutaway")
 TISSUE_RGBA = np.array([0.86, 0.52, 0.52, 1.0], dtype=np.float32)
 OPENING_RGBA = np.array([0.25, 0.05, 0.08, 1.0], dtype=np.float32)
-N_AZIMUTH, N_ALONG = 32, 4  # tissue surface resolution: 192 triangles, ~15 ms a frame
+N_AZIMUTH, N_ALONG = 32, 4  # add_tissue's resolution (the viewer's covering)
+BLOCK = 4  # frames a worker takes at a time
+#: fewer frames than this per process and another process costs more than it saves: a
+#: worker spends seconds importing (measured in docs/rendering.md)
+MIN_FRAMES_PER_PROCESS = 100
 
 
 class RenderError(RuntimeError):
     """Rendering is not possible here (no OpenGL backend, no encoder)."""
 
 
+@dataclasses.dataclass(frozen=True)
+class Extras:
+    """What a frame shows besides the arms, the device and the read-out; all on by default.
+
+    ``anatomy``: the cervix as a tube, the lower uterine segment, fornices and upper vagina
+    (off: the arms under a thin covering, as before); ``labels``: the internal and external
+    os and the balloon, and the scale bar; ``gauge``: the 1-10 cm dilation gauge;
+    ``inset``: the cervicograph up to the frame's time.
+    """
+
+    anatomy: bool = True
+    labels: bool = True
+    gauge: bool = True
+    inset: bool = True
+
+
 #: The cervix width r = l + s_init (Table 1) the scene files' cameras are placed for.
 SCENE_WIDTH_M = 0.0225
-CUTAWAY = "cutaway"  # the camera whose near half of the tissue and near arms are left out
-
-
-def _scene(p, variant: variants.Variant, size: tuple[int, int]) -> mujoco.MjModel:
-    """The run's model in its variant's scene, cameras scaled to this cervix's width."""
-    spec = variant.spec(p, scene=True)
-    scale = (p.wall_thickness_m + p.initial_opening_m) / SCENE_WIDTH_M
-    for cam in spec.cameras:
-        cam.pos = [scale * x for x in cam.pos]
-    spec.visual.global_.offwidth = max(size[0], 640)
-    spec.visual.global_.offheight = max(size[1], 480)
-    return compile_spec(spec)
-
-
-def _camera_side(m: mujoco.MjModel, camera_name: str) -> float:
-    """Azimuth (rad) of the side the camera looks from."""
-    x, y, _ = m.cam_pos0[m.camera(camera_name).id]
-    return math.atan2(y, x)
 
 
 def frame_times(end_time_s: float, seconds: float, fps: int) -> np.ndarray:
@@ -71,21 +81,12 @@ def frame_times(end_time_s: float, seconds: float, fps: int) -> np.ndarray:
 
 
 def surface_points(p, theta: Sequence[float]) -> np.ndarray:
-    """Grid (azimuth x along-the-wall x 3) of the tissue surface through the arms.
-
-    Arm k sits at azimuth 90k degrees with R1 angle theta[k]; between arms the angle is
-    interpolated periodically (a Fourier series through the four values), so the surface
-    is smooth and passes through every arm exactly. One arm: a surface of revolution.
-    """
+    """Grid (azimuth x along-the-wall x 3) of the thin covering through the arms (the
+    viewer's and the recording's tissue surface): arm k at azimuth 90k degrees with R1 angle
+    theta[k], the angle between arms interpolated smoothly through every arm."""
     l, s0 = p.wall_thickness_m, p.initial_opening_m
     phi = np.linspace(0.0, 2.0 * math.pi, N_AZIMUTH, endpoint=False)
-    th = np.asarray(theta, dtype=float)
-    if th.size == 4:
-        c = np.fft.rfft(th) / 4.0  # exact trigonometric interpolation through 4 samples
-        tphi = (c[0].real + 2 * (c[1] * np.exp(1j * phi)).real
-                + c[2].real * np.cos(2 * phi))
-    else:
-        tphi = np.full_like(phi, th.mean())
+    tphi = theta_field(theta, phi)
     u = np.linspace(0.0, 1.0, N_ALONG)[None, :]
     radius = (l + s0) - u * l * np.cos(tphi)[:, None]  # anchor at l + s0, tip at s0 + l(1-cos)
     z = -u * l * np.sin(tphi)[:, None]
@@ -94,9 +95,9 @@ def surface_points(p, theta: Sequence[float]) -> np.ndarray:
 
 def add_tissue(scene: mujoco.MjvScene, p, theta: Sequence[float], cutaway: bool,
                facing: float) -> None:
-    """The smooth covering and the opening's rim; ``cutaway`` leaves out the half facing
-    the camera (which looks from azimuth ``facing``, rad) so that the device inside stays
-    visible."""
+    """The thin covering and the opening's rim as scene triangles (the interactive viewer's
+    tissue); ``cutaway`` leaves out the half facing the camera (which looks from azimuth
+    ``facing``, rad) so that the device inside stays visible."""
     pts = surface_points(p, theta)
     for i in range(N_AZIMUTH):
         j = (i + 1) % N_AZIMUTH
@@ -108,14 +109,6 @@ def add_tissue(scene: mujoco.MjvScene, p, theta: Sequence[float], cutaway: bool,
             add_triangle(scene, a, d, c, TISSUE_RGBA)  # wound so the normal faces outwards
             add_triangle(scene, a, c, b, TISSUE_RGBA)
         add_capsule(scene, pts[i, -1], pts[j, -1], 0.0006, OPENING_RGBA)
-
-
-def _hide_near_arms(m: mujoco.MjModel, variant: variants.Variant, side: float) -> None:
-    """Cutaway: make the arms on the camera's side invisible, so the canal is in view."""
-    for azimuth, suffix in zip(variant.arm_azimuth_deg, variant.arm_suffixes):
-        if math.cos(math.radians(azimuth) - side) > 0.5:
-            body = m.body("arm" + suffix).id
-            m.geom_rgba[m.geom_bodyid == body, 3] = 0.0
 
 
 def overlay_lines(run: Trajectory, t: float) -> list[str]:
@@ -141,78 +134,238 @@ def _backdrop(height: int, width: int) -> np.ndarray:
     return np.broadcast_to(((1 - w) * top + w * bottom).astype(np.uint8), (height, width, 3))
 
 
-class _Overlay:
-    def __init__(self, width: int):
-        size = max(12, width // 48)
-        try:
-            self.font = ImageFont.load_default(size=size)
-        except TypeError:  # Pillow < 10.1 has one fixed bitmap font
-            self.font = ImageFont.load_default()
-        self.pad, self.line = size // 2, int(size * 1.35)
+def _body(m: mujoco.MjModel, name: str) -> int:
+    return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
 
-    def draw(self, frame: np.ndarray, lines: list[str], progress: float) -> np.ndarray:
-        img = Image.fromarray(frame)
-        draw = ImageDraw.Draw(img, "RGBA")
-        w = max(draw.textlength(text, font=self.font) for text in lines)
-        box = (self.pad, self.pad, int(3 * self.pad + w), 2 * self.pad + self.line * len(lines))
-        draw.rectangle(box, fill=(0, 0, 0, 150))
-        for n, text in enumerate(lines):
-            draw.text((2 * self.pad, self.pad * 1.5 + n * self.line), text, font=self.font,
-                      fill=(255, 255, 255, 255))
-        # A thin timeline along the bottom edge: how far into the induction this frame is.
-        h = frame.shape[0]
-        draw.rectangle((0, h - self.pad // 2 - 2, int(progress * frame.shape[1]), h),
-                       fill=(240, 200, 90, 220))
-        return np.asarray(img)
+
+class FrameRenderer:
+    """One process's renderer of a run: the scene model, its OpenGL context, the anatomy
+    and the 2-D layers. ``render(t)`` is a function of ``t`` alone."""
+
+    def __init__(self, run: Trajectory, size: tuple[int, int], camera_name: str, extras: Extras):
+        if run.qpos is None:
+            raise ValueError("rendering needs an engine trajectory (cervixmj.simulate)")
+        if camera_name not in CAMERAS:
+            raise ValueError(f"camera {camera_name!r}: must be one of {', '.join(CAMERAS)}")
+        self.run, self.camera_name, self.extras = run, camera_name, extras
+        p, variant = run.params, variants.get(run.model)
+        self.device = devices.get(run.device)
+        width, height = size
+        spec = variant.spec(p, scene=True)
+        scale = (p.wall_thickness_m + p.initial_opening_m) / SCENE_WIDTH_M
+        for cam in spec.cameras:
+            cam.pos = [scale * x for x in cam.pos]
+        spec.visual.global_.offwidth = max(width, 640)
+        spec.visual.global_.offheight = max(height, 480)
+        x, y, _ = spec.camera(camera_name).pos
+        self.facing = math.atan2(y, x)  # the azimuth the camera looks from
+        cutaway = camera_name in CUTAWAYS
+        self.anatomy = Anatomy(p, variant.arm_azimuth_deg, self.facing if cutaway else None,
+                               whole=extras.anatomy)
+        self.anatomy.attach(spec, see_through=extras.anatomy and not cutaway)
+        self.m = m = compile_spec(spec)
+        self.d = mujoco.MjData(m)
+        self.anatomy.bind(m)
+        try:
+            self.renderer = mujoco.Renderer(m, height, width, max_geom=1000)
+        except Exception as exc:  # EGL/OSMesa/GLFW failures surface as various errors
+            raise RenderError(
+                f"no OpenGL backend (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}): {exc}. Set "
+                "MUJOCO_GL=egl (or osmesa, glfw) before mujoco is first imported") from None
+        if cutaway:  # the arms on the camera's side are left out, so the canal is in view
+            for azimuth, suffix in zip(variant.arm_azimuth_deg, variant.arm_suffixes):
+                if math.cos(math.radians(azimuth) - self.facing) > 0.5:
+                    m.geom_rgba[m.geom_bodyid == m.body("arm" + suffix).id, 3] = 0.0
+        self.opt = mujoco.MjvOption()
+        self.opt.geomgroup[2] = 0  # contact plates and the uterine segment: drawn as tissue
+        self.opt.sitegroup[:] = 0
+        self.r1 = [m.jnt_qposadr[m.joint("R1" + s).id] for s in variant.arm_suffixes]
+        self.cam = m.camera(camera_name).id
+        self.balloon = _body(m, "balloon")
+        self.end_s = run.summary["end_time_h"] * 3600.0
+        self.annotator = Annotator(run, size, extras.gauge, extras.inset)
+        self.backdrop = _backdrop(height, width)
+        self.size = size
+
+    def render(self, t: float) -> np.ndarray:
+        m, d = self.m, self.d
+        d.qpos[:] = interpolate_qpos(m, self.run["time_s"], self.run.qpos, t)
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)  # the scene's fixed cameras and lights
+        theta = d.qpos[self.r1]
+        self.renderer._gl_context.make_current()  # the uploads go to this renderer's context
+        self.anatomy.update(m, d, self.renderer._mjr_context, theta)
+        self.renderer.update_scene(d, self.camera_name, self.opt)
+        if not self.extras.anatomy:
+            self.anatomy.add_rim(self.renderer.scene, theta)
+        self.device.draw(self.renderer.scene, m, d, self.run.params)
+        image = self.renderer.render()
+        background = (image[..., 0] | image[..., 1] | image[..., 2]) == 0
+        np.copyto(image, self.backdrop, where=background[..., None])
+        labels, scale = self._labels(theta) if self.extras.labels else ([], None)
+        return self.annotator.draw(image, t, overlay_lines(self.run, t), labels, scale)
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel (column, row) and depth (m) of world points in this camera (after a frame's
+        kinematics): MuJoCo's cameras look along their -z, fovy is the vertical angle."""
+        d, (width, height) = self.d, self.size
+        rot = d.cam_xmat[self.cam].reshape(3, 3)
+        local = (np.atleast_2d(points) - d.cam_xpos[self.cam]) @ rot
+        depth = -local[:, 2]
+        f = 0.5 * height / math.tan(math.radians(self.m.cam_fovy[self.cam]) / 2.0)
+        return np.stack([0.5 * width + f * local[:, 0] / depth,
+                         0.5 * height - f * local[:, 1] / depth], axis=-1), depth
+
+    def _labels(self, theta: np.ndarray) -> tuple[list[Label], float]:
+        """The internal and external os on the canal wall at the image's right edge of the
+        section, the balloon from its left; the scale at the internal os's depth."""
+        right = self.d.cam_xmat[self.cam].reshape(3, 3)[:, 0]  # the camera's x axis
+        marks = self.anatomy.landmarks(theta, math.atan2(right[1], right[0]))
+        names = ("internal os", "external os", "vaginal wall")
+        px, depth = self.project(np.array([marks[k] for k in names]))
+        text_x = px[2, 0] + self.annotator.unit
+        labels = [Label("Internal os", tuple(px[0]), (text_x, px[0, 1] - self.annotator.line)),
+                  Label("External os", tuple(px[1]), (text_x, px[1, 1] + self.annotator.line))]
+        if self.balloon >= 0:
+            centre = self.d.xpos[self.balloon]
+            radius = max(self.m.geom_rbound[self.m.geom_bodyid == self.balloon], default=0.0)
+            (bx, by), = self.project(centre)[0]
+            reach = px_per_cm_at(self.project(centre)[1][0], self.m.cam_fovy[self.cam],
+                                 self.size[1]) * 100.0 * radius
+            text = "Balloon"
+            labels.append(Label(text, (bx - 0.6 * reach, by),
+                                (bx - reach - 5 * self.annotator.unit, by)))
+        scale = px_per_cm_at(depth[0], self.m.cam_fovy[self.cam], self.size[1])
+        return labels, scale
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self) -> FrameRenderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def render_frames(run: Trajectory, *, seconds: float = 30.0, fps: int = 30,
-                  size: tuple[int, int] = (1280, 720), camera_name: str = "oblique",
+                  size: tuple[int, int] = (1280, 720), camera_name: str = "sagittal",
                   progress: Callable[[int, int], None] | None = None,
-                  times: np.ndarray | None = None) -> np.ndarray:
+                  times: np.ndarray | None = None, extras: Extras = Extras(),
+                  workers: int = 1) -> np.ndarray:
     """All frames (n x height x width x 3, uint8) of a recorded induction (an engine run,
     fresh or read back with ``cervixmj.load_run``); ``times`` (induction seconds) replaces
-    the video's even spacing, for stills."""
+    the video's even spacing, for stills. ``workers`` > 1 splits the frames over that many
+    processes (this one included); the frames are the same bit for bit."""
     if run.qpos is None:
         raise ValueError("render_frames needs an engine trajectory (cervixmj.simulate)")
     if camera_name not in CAMERAS:
         raise ValueError(f"camera {camera_name!r}: must be one of {', '.join(CAMERAS)}")
-    p, variant, device = run.params, variants.get(run.model), devices.get(run.device)
-    width, height = size
-    m = _scene(p, variant, size)
-    d = mujoco.MjData(m)
-    try:
-        renderer = mujoco.Renderer(m, height, width, max_geom=4000)
-    except Exception as exc:  # EGL/OSMesa/GLFW failures surface as various errors
-        raise RenderError(
-            f"no OpenGL backend (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}): {exc}. Set "
-            "MUJOCO_GL=egl (or osmesa, glfw) before mujoco is first imported") from None
-    side, cutaway = _camera_side(m, camera_name), camera_name == CUTAWAY
-    if cutaway:
-        _hide_near_arms(m, variant, side)
-    opt = mujoco.MjvOption()
-    opt.geomgroup[2] = 0  # contact plates and the uterine segment: drawn as the smooth tissue
-    opt.sitegroup[:] = 0
-    r1 = [m.jnt_qposadr[m.joint("R1" + s).id] for s in variant.arm_suffixes]
     end_s = run.summary["end_time_h"] * 3600.0
     times = frame_times(end_s, seconds, fps) if times is None else np.asarray(times, dtype=float)
-    overlay = _Overlay(width)
-    backdrop = _backdrop(height, width)
-    frames = np.empty((len(times), height, width, 3), dtype=np.uint8)
-    with renderer:
-        for n, t in enumerate(times):
-            d.qpos[:] = interpolate_qpos(m, run["time_s"], run.qpos, t)
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_camlight(m, d)  # the scene's fixed cameras and lights
-            renderer.update_scene(d, camera_name, opt)
-            add_tissue(renderer.scene, p, d.qpos[r1], cutaway, side)
-            device.draw(renderer.scene, m, d, p)
-            image = renderer.render()
-            background = ~image.any(axis=2)
-            image[background] = backdrop[background]
-            frames[n] = overlay.draw(image, overlay_lines(run, t), t / end_s if end_s else 1.0)
-            if progress is not None:
-                progress(n + 1, len(times))
+    job = _Job(run, times, size, camera_name, extras)
+    workers = min(workers, len(times) // MIN_FRAMES_PER_PROCESS)
+    if workers <= 1:
+        frames = np.empty((len(times), size[1], size[0], 3), dtype=np.uint8)
+        with FrameRenderer(run, size, camera_name, extras) as fr:
+            for n, t in enumerate(times):
+                frames[n] = fr.render(t)
+                if progress is not None:
+                    progress(n + 1, len(times))
+        return frames
+    return _render_parallel(job, workers, progress)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Job:
+    run: Trajectory
+    times: np.ndarray
+    size: tuple[int, int]
+    camera_name: str
+    extras: Extras
+
+
+def _frames_file(job: _Job) -> tuple[str, np.memmap]:
+    """A shared-memory file (/dev/shm where there is one) mapped as the frames array, which
+    every process writes its frames into."""
+    folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
+    fd, path = tempfile.mkstemp(prefix="cervixmj-frames-", suffix=".u8", dir=folder)
+    os.close(fd)
+    shape = (len(job.times), job.size[1], job.size[0], 3)
+    return path, np.memmap(path, dtype=np.uint8, mode="w+", shape=shape)
+
+
+def _take_blocks(job: _Job, frames: np.ndarray, claimed, done, me: int,
+                 tick: Callable[[], None] | None = None) -> None:
+    """Render blocks of frames until none is left: ``claimed`` is the next unclaimed frame
+    (shared), ``done[me]`` this process's count (shared)."""
+    n = len(job.times)
+    with FrameRenderer(job.run, job.size, job.camera_name, job.extras) as fr:
+        while True:
+            with claimed.get_lock():
+                start = claimed.value
+                claimed.value = start + BLOCK
+            if start >= n:
+                return
+            for i in range(start, min(start + BLOCK, n)):
+                frames[i] = fr.render(job.times[i])
+                done[me] += 1
+                if tick is not None:
+                    tick()
+
+
+def _worker(job: _Job, path: str, claimed, done, me: int, errors) -> None:
+    """A worker process: its own OpenGL context, writing into the shared frames file."""
+    try:
+        frames = np.memmap(path, dtype=np.uint8, mode="r+",
+                           shape=(len(job.times), job.size[1], job.size[0], 3))
+        _take_blocks(job, frames, claimed, done, me)
+        frames.flush()
+    except KeyboardInterrupt:
+        pass  # the parent was interrupted too, and says so
+    except Exception as exc:  # noqa: BLE001 (reported by the parent in one line)
+        errors.put(f"{type(exc).__name__}: {exc}")
+        raise SystemExit(1) from None
+
+
+def _render_parallel(job: _Job, workers: int, progress: Callable[[int, int], None] | None,
+                     parent_renders: bool = True) -> np.ndarray:
+    """Frames split over ``workers`` processes in blocks taken in turn (so a worker still
+    starting costs nothing); spawned, never forked, since a forked OpenGL context is not
+    usable. ``parent_renders=False`` leaves every frame to the workers (a test's check)."""
+    ctx = multiprocessing.get_context("spawn")
+    path, frames = _frames_file(job)
+    claimed, done = ctx.Value("l", 0), ctx.Array("l", workers)
+    errors = ctx.Queue()
+    n = len(job.times)
+    first = 1 if parent_renders else 0
+    procs = [ctx.Process(target=_worker, args=(job, path, claimed, done, k, errors), daemon=True)
+             for k in range(first, workers)]
+
+    def tick() -> None:
+        if progress is not None:
+            progress(sum(done[:]), n)
+
+    try:
+        for proc in procs:
+            proc.start()
+        if parent_renders:
+            _take_blocks(job, frames, claimed, done, 0, tick)
+        for proc in procs:
+            while proc.is_alive():
+                if claimed.value >= n and done[procs.index(proc) + first] == 0 and parent_renders:
+                    proc.terminate()  # still starting and nothing left for it: not needed
+                proc.join(0.05)
+                tick()
+        if any(proc.exitcode not in (0, -15) for proc in procs) or sum(done[:]) != n:
+            message = errors.get(timeout=1.0) if not errors.empty() else "a worker stopped"
+            raise RenderError(f"render worker failed: {message}")
+    finally:
+        for proc in procs:
+            if proc.is_alive():
+                proc.terminate()
+                proc.join()
+        os.unlink(path)  # the mapping stays until the array is gone
     return frames
 
 

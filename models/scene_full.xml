@@ -33,6 +33,11 @@
       forward = (cos el cos az, cos el sin az, sin el) and world z up. fovy 45 as the
       free camera's (visual/global fovy). For another l + s_init every pos scales with r.
     -->
+    <!--
+      sagittal: azimuth 90, elevation 0, distance 5.2 r, looking at (0, 0, -0.33 r): the
+      plane of arms 0 and 2 face on, for the sectioned anatomy (docs/rendering.md).
+    -->
+    <camera name="sagittal" pos="0 -0.117 -0.007425" fovy="45" xyaxes="1 0 0 0 0 1"/>
     <!-- oblique: azimuth 135, elevation -28, distance 6.2 r -->
     <camera name="oblique" pos="0.0870951831 -0.0870951831 0.066616283" fovy="45"
             xyaxes="0.707106781 0.707106781 0 -0.331966526 0.331966526 0.882947593"/>

@@ -77,7 +77,7 @@ def test_overlay_lines_tell_time_dilation_and_balloon_state():
     assert last[2] == f"Balloon expelled at {minutes // 60}:{minutes % 60:02d}" == "Balloon expelled at 5:47"
 
 
-@pytest.mark.parametrize("camera", ["oblique", "below", "cutaway"])
+@pytest.mark.parametrize("camera", ["sagittal", "oblique", "below", "cutaway"])
 def test_each_camera_and_the_quarter_model_render(camera):
     p = defaults("full")
     traj = simulate(p.replace(max_time_h=1.0), "pin", "full")
@@ -101,7 +101,7 @@ def test_gif_and_frames_outputs(tmp_path):
 
 
 @pytest.mark.parametrize("args", [["--size", "100"], ["--size", "321x240"], ["--fps", "0"],
-                                  ["--seconds", "-1"]])
+                                  ["--seconds", "-1"], ["--workers", "0"], ["--workers", "65"]])
 def test_bad_video_options_exit_2(tmp_path, capsys, args):
     out = tmp_path / "x.mp4"
     assert main(["render", "--out", str(out), *args]) == 2
@@ -127,3 +127,126 @@ def test_render_refuses_a_wrong_extension_before_any_work(tmp_path, capsys):
     out = tmp_path / "v.txt"
     assert main(["render", "--out", str(out)]) == 2
     assert "must end in .mp4" in capsys.readouterr().err and not out.exists()
+
+
+# --- anatomy, annotations, worker processes ---------------------------------------------
+
+@pytest.fixture(scope="module")
+def induction():
+    return simulate(defaults("full"), "pin", "full")
+
+
+def drawn_mesh(fr: render.FrameRenderer, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """World vertices and faces of an anatomy mesh as the last frame uploaded them to GL."""
+    m, d = fr.m, fr.d
+    mid, gid = m.mesh("anatomy_" + name).id, m.geom("anatomy_" + name).id
+    v = m.mesh_vert[m.mesh_vertadr[mid]:m.mesh_vertadr[mid] + m.mesh_vertnum[mid]].astype(float)
+    f = m.mesh_face[m.mesh_faceadr[mid]:m.mesh_faceadr[mid] + m.mesh_facenum[mid]]
+    return v @ d.geom_xmat[gid].reshape(3, 3).T + d.geom_xpos[gid], f
+
+
+def ray_hit(v: np.ndarray, f: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> float:
+    """Distance to the nearest triangle along a ray (Moller-Trumbore over every face)."""
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    e1, e2 = b - a, c - a
+    h = np.cross(direction, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    ok = np.abs(det) > 1e-18
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = origin - a
+    u = inv * np.einsum("ij,ij->i", s, h)
+    q = np.cross(s, e1)
+    w = inv * (q @ direction)
+    t = inv * np.einsum("ij,ij->i", e2, q)
+    hit = ok & (u >= -1e-9) & (w >= -1e-9) & (u + w <= 1 + 1e-9) & (t > 0)
+    assert hit.any(), "the ray meets no face"
+    return float(t[hit].min())
+
+
+def canal_radius_cm(v: np.ndarray, f: np.ndarray, azimuth: float) -> float:
+    """The lumen's radius at ``azimuth``, measured on the drawn canal: a ray from the axis,
+    a quarter of the way down the canal's drawn height at that azimuth."""
+    direction = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
+    on_plane = np.abs(v @ np.array([-direction[1], direction[0], 0.0])) < 1e-9
+    on_plane &= v @ direction > -1e-9
+    z_top, z_bottom = v[on_plane, 2].max(), v[on_plane, 2].min()
+    origin = np.array([0.0, 0.0, z_top - 0.25 * (z_top - z_bottom)])
+    return 100.0 * ray_hit(v, f, origin, direction)
+
+
+@pytest.mark.parametrize("fraction", [0.1, 0.4, 0.7, 0.95])
+def test_tube_lumen_is_the_runs_dilation(induction, fraction):
+    """The drawn canal, measured by rays from the axis towards each arm, is as wide as the
+    run's dilation_cm (the mean over the arms), within 0.05 cm, at samples through the run."""
+    i = int(fraction * (len(induction["time_s"]) - 1))
+    with render.FrameRenderer(induction, (64, 48), "oblique", render.Extras()) as fr:
+        fr.render(float(induction["time_s"][i]))
+        v, f = drawn_mesh(fr, "canal")
+    radii = [canal_radius_cm(v, f, np.radians(az)) for az in (0.0, 90.0, 180.0, 270.0)]
+    assert abs(sum(radii) / 2.0 - induction["dilation_cm"][i]) < 0.05
+    for k in (0, 1):  # across opposite arms
+        across = (induction[f"dilation_cm_arm{k}"][i] + induction[f"dilation_cm_arm{k + 2}"][i]) / 2
+        assert abs(radii[k] + radii[k + 2] - across) < 0.05
+
+
+def test_sagittal_section_cuts_the_lumen_through_arms_0_and_2(induction):
+    """The cut half: the canal drawn from arm 0 over arm 1 to arm 2, its width across the
+    section (arms 0 and 2) that of the run, and the canal shorter as the cervix effaces."""
+    lengths = []
+    for i in (len(induction["time_s"]) // 4, len(induction["time_s"]) // 2):
+        with render.FrameRenderer(induction, (64, 48), "sagittal", render.Extras()) as fr:
+            fr.render(float(induction["time_s"][i]))
+            v, f = drawn_mesh(fr, "canal")
+        assert v[:, 1].min() > -1e-9  # nothing on the camera's side
+        across = (induction["dilation_cm_arm0"][i] + induction["dilation_cm_arm2"][i]) / 2
+        assert abs(canal_radius_cm(v, f, 0.0) + canal_radius_cm(v, f, np.pi) - across) < 0.05
+        lengths.append(100 * np.ptp(v[:, 2]))
+    assert lengths[1] < lengths[0] - 0.1  # cm: effacement shortens the canal
+
+
+def test_sagittal_frame_shows_labels_gauge_and_inset(induction):
+    """Each addition changes its own part of the frame, and only that part."""
+    t = float(induction["time_s"][len(induction["time_s"]) // 2])
+    size = (640, 480)
+
+    def frame(**off) -> np.ndarray:
+        with render.FrameRenderer(induction, size, "sagittal", render.Extras(**off)) as fr:
+            return fr.render(t).astype(int), fr.annotator
+
+    full, ann = frame()
+    for name in ("inset", "gauge"):
+        without, _ = frame(**{name: False})
+        x0, y0, x1, y1 = getattr(ann, f"{name}_box")
+        inside = np.zeros(full.shape[:2], bool)
+        inside[y0:y1 + 1, x0:x1 + 1] = True
+        changed = np.abs(full - without).sum(axis=2) > 0
+        assert changed[inside].mean() > 0.2, name  # its panel is drawn
+        assert not changed[~inside].any(), name  # and nothing else moves
+    # The gauge marks the current opening: a disc of the mark colour, as wide as dilation_cm.
+    x0, y0, x1, y1 = ann.gauge_box
+    gauge = full[y0 + ann.pad + ann.line:ann.gauge_base + 1, x0:x1]  # below its caption
+    disc = np.abs(gauge - np.array([250, 200, 70])).sum(axis=2) < 80
+    width_cm = disc.any(axis=0).sum() / ann.gauge_scale
+    assert abs(width_cm - induction["dilation_cm"][len(induction["time_s"]) // 2]) < 0.3
+    # Labels: white text on dark boxes where there is none without them.
+    unlabelled, _ = frame(labels=False)
+    white = (full > 230).all(axis=2) & ~(unlabelled > 230).all(axis=2)
+    assert white.sum() > 100
+    # The anatomy's section (cut tissue colour) is there, and gone without the anatomy.
+    bare, _ = frame(anatomy=False)
+    cut = np.array([0.96, 0.76, 0.70]) * 255
+    cut_px = [(np.abs(image - cut).sum(axis=2) < 40).sum() for image in (full, bare)]
+    assert cut_px[0] > 0.02 * full.shape[0] * full.shape[1] and cut_px[1] < cut_px[0] / 20
+
+
+def test_workers_render_the_same_frames_bit_for_bit(induction):
+    """Two spawned processes (the parent only waits) give the frames of one process."""
+    kw = dict(size=(96, 64), camera_name="sagittal", extras=render.Extras())
+    times = np.linspace(0.0, induction.summary["end_time_h"] * 3600.0, 13)
+    one = render.render_frames(induction, times=times, **kw)
+    job = render._Job(induction, times, kw["size"], kw["camera_name"], kw["extras"])
+    seen = []
+    two = render._render_parallel(job, 2, lambda done, total: seen.append(done),
+                                  parent_renders=False)
+    assert np.array_equal(one, two) and one.std() > 10
+    assert seen[-1] == 13 and seen == sorted(seen)

@@ -1,0 +1,346 @@
+"""The anatomy around the mechanism in a training video, built from a run's joint positions.
+
+The cervix is a thick-walled tube skinned over the arms: its inner face follows each arm's
+link line (the canal surface a balloon touches, whose width is ``dilation_cm``) down to the
+internal os, then the canal runs straight to the external os, so the canal shortens as the
+cervix effaces. Around it: the lower uterine segment (on the model's 60-degree plates), the
+vaginal fornices and the upper vagina. Every surface is a mesh of the scene model (added
+with MjSpec) whose vertices are rewritten and uploaded each frame: one upload per mesh
+instead of one Python call per triangle. Sizes and their reasons: docs/rendering.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from cervixmj import kinematics
+from cervixmj.drawing import add_capsule
+
+# Context sizes, as fractions of the cervix width R0 = l + s_init (docs/rendering.md).
+PORTIO_RADIUS = 0.85  # outer radius of the closed cervix at the external os
+#: The lower uterine segment: a bowl leaving the anchors at 40 degrees and rising to
+#: vertical at 2.3 R0, everywhere outside the model's 60-degree plates, so that a balloon
+#: touching them never shows through it.
+UTERUS_START = math.radians(40.0)
+UTERUS_RADIUS, UTERUS_TOP, UTERUS_THICKNESS = 2.3, 1.8, 0.25
+FORNIX_ATTACH = 0.45  # where the vagina joins the portio, from the external os upwards
+VAGINA_GAP = 0.45  # vaginal wall radius beyond the portio's
+VAGINA_THICKNESS = 0.12
+VAGINA_DEPTH = 0.7  # upper vagina drawn this far below the external os
+N_FUNNEL, N_CANAL, N_LIP, N_PORTIO, N_UTERUS, N_VAGINA = 6, 4, 9, 6, 10, 14
+N_AZIMUTH = 64  # around the whole canal (a cutaway draws half)
+
+#: rgba of each mesh (the cutaway section is lighter: cut tissue)
+COLORS = {
+    "cervix": (0.86, 0.52, 0.52, 1.0),
+    "canal": (0.70, 0.33, 0.36, 1.0),
+    "uterus": (0.66, 0.42, 0.47, 1.0),
+    "vagina": (0.90, 0.64, 0.62, 1.0),
+    "section_cervix": (0.96, 0.76, 0.70, 1.0),
+    "section_uterus": (0.88, 0.64, 0.67, 1.0),
+    "section_vagina": (0.99, 0.86, 0.82, 1.0),
+    "covering": (0.86, 0.52, 0.52, 1.0),
+}
+OPENING_RGBA = np.array([0.25, 0.05, 0.08, 1.0], dtype=np.float32)  # the covering's rim
+#: outside cameras see the mechanism through the anatomy
+SEE_THROUGH_ALPHA = {"cervix": 0.4, "canal": 0.55}
+PREFIX = "anatomy_"  # of the meshes', materials' and geoms' names
+SPECULAR = 0.15
+
+
+def theta_field(theta: Sequence[float], phi: np.ndarray, first_azimuth: float = 0.0
+                ) -> np.ndarray:
+    """R1 angle at azimuths ``phi`` (rad): the trigonometric interpolation through n arms
+    equally spaced from ``first_azimuth``, smooth and exact at every arm (one arm: constant)."""
+    th = np.asarray(theta, dtype=float)
+    n = th.size
+    c = np.fft.rfft(th) / n
+    x = np.asarray(phi) - first_azimuth
+    out = np.full(x.shape, c[0].real)
+    for k in range(1, len(c)):
+        if 2 * k == n:  # the Nyquist term, real for real samples
+            out += c[k].real * np.cos(k * x)
+        else:
+            out += 2.0 * (c[k] * np.exp(1j * k * x)).real
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Sizes:
+    """The run's cervix in metres: link (wall) length l, initial opening s0, canal length."""
+
+    l: float
+    s0: float
+    length: float
+
+    @property
+    def width(self) -> float:
+        return self.l + self.s0  # R0: the anchors' radius
+
+    @classmethod
+    def of(cls, p) -> Sizes:
+        return cls(p.wall_thickness_m, p.initial_opening_m, p.cervix_length_cm / 100.0)
+
+
+def _lerp(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    """n points from a to b (each (m, 2)), as (m, n, 2)."""
+    u = np.linspace(0.0, 1.0, n)[None, :, None]
+    return a[:, None, :] * (1.0 - u) + b[:, None, :] * u
+
+
+def _pair(r, z) -> np.ndarray:
+    r, z = np.broadcast_arrays(np.asarray(r, float), np.asarray(z, float))
+    return np.stack([r, z], axis=-1)
+
+
+def profiles(sz: Sizes, th: np.ndarray) -> dict[str, np.ndarray]:
+    """Section curves (radius, z) of every surface at the R1 angles ``th`` (m,): each
+    (m, points, 2), ordered so that the tangent turned clockwise points out of the tissue."""
+    R0, m = sz.width, th.size
+    r = kinematics.opening_radius(th, sz.l, sz.s0)
+    e = kinematics.effacement(th, sz.l)
+    z_ext = -np.maximum(sz.length, e)  # the canal has shortened to nothing once e > length
+    outer = np.sqrt((PORTIO_RADIUS * R0) ** 2 + r ** 2)  # the wall's section kept as it opens
+    anchor = _pair(np.full(m, R0), 0.0)
+    tip = _pair(r, -e)
+    exit_inner, exit_outer = _pair(r, z_ext), _pair(outer, z_ext)
+    # The uterine bowl: a quadratic Bezier, tangent to 40 degrees at the anchors and to
+    # vertical at its top; its wall's outer foot is where the portio ends.
+    wide, top = UTERUS_RADIUS * R0, UTERUS_TOP * R0
+    corner = np.array([wide, (wide - R0) * math.tan(UTERUS_START)])
+    u = np.linspace(0.0, 1.0, N_UTERUS)[None, :, None]
+    uterus = ((1 - u) ** 2 * anchor[:, None] + 2 * u * (1 - u) * corner
+              + u ** 2 * np.array([wide, top]))
+    uterus_outer = _offset(uterus, UTERUS_THICKNESS * R0, grow=False)
+    base = uterus_outer[:, 0]
+    # The external os's lip: half an ellipse under the wall, tangent to canal and portio.
+    t = np.linspace(math.pi, 2.0 * math.pi, N_LIP)[None, :]
+    half = (outer - r)[:, None] / 2.0
+    depth = np.minimum(0.6 * half, 0.25 * R0)
+    lip = _pair((r[:, None] + half) + half * np.cos(t), z_ext[:, None] + depth * np.sin(t))
+    # The vagina: from the portio up over the fornix, then down as the vaginal wall.
+    attach = exit_outer + FORNIX_ATTACH * (base - exit_outer)
+    wall_r = outer + VAGINA_GAP * R0
+    bend = _pair(wall_r, attach[:, 1] - 0.35 * R0)
+    s = np.linspace(0.0, 1.0, N_VAGINA - 4)[None, :, None]
+    c1 = attach + R0 * np.array([0.25, 0.45])
+    c2 = bend + R0 * np.array([0.0, 0.5])
+    fornix = ((1 - s) ** 3 * attach[:, None] + 3 * (1 - s) ** 2 * s * c1[:, None]
+              + 3 * (1 - s) * s ** 2 * c2[:, None] + s ** 3 * bend[:, None])
+    vagina = np.concatenate(
+        [fornix, _lerp(bend, _pair(wall_r, z_ext - VAGINA_DEPTH * R0), 5)[:, 1:]], axis=1)
+    # (the vaginal wall's tissue lies against the clockwise-turned tangent: outwards)
+    return {
+        "funnel": _lerp(anchor, tip, N_FUNNEL),
+        "canal": _lerp(tip, exit_inner, N_CANAL),
+        "lip": lip,
+        "portio": _lerp(exit_outer, base, N_PORTIO),
+        "shoulder": _lerp(base, anchor, 3),  # under the uterine wall; closes the tube's top
+        "uterus_inner": uterus,
+        "uterus_outer": uterus_outer,
+        "vagina_inner": vagina,
+        "vagina_outer": _offset(vagina, -VAGINA_THICKNESS * R0, grow=True),
+    }
+
+
+def _offset(curve: np.ndarray, thickness: float, grow: bool) -> np.ndarray:
+    """The curve moved by ``thickness`` along its clockwise-turned tangent (negative:
+    against it); ``grow``: from nothing at its start (the vagina, where it joins the portio,
+    so that the two walls' sections never overlap)."""
+    d = np.gradient(curve, axis=1)
+    n = np.stack([d[..., 1], -d[..., 0]], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    ramp = np.clip(np.arange(curve.shape[1]) / 3.0, 0.0, 1.0) if grow else np.ones(curve.shape[1])
+    return curve + thickness * ramp[None, :, None] * n
+
+
+#: each mesh: its surfaces (profile name, whether its normals are flipped to face out)
+MESHES = {
+    "cervix": (("funnel", False), ("lip", False), ("portio", False), ("shoulder", False)),
+    "canal": (("canal", False),),
+    "uterus": (("uterus_inner", True), ("uterus_outer", False)),
+    "vagina": (("vagina_inner", False), ("vagina_outer", True)),
+}
+#: without the anatomy: the thin covering through the arms alone
+COVERING = {"covering": (("funnel", False),)}
+#: the cutaway's section: the closed cervix wall (fanned) and two thin walls (strips)
+WALL_POLYGON = ("funnel", "canal", "lip", "portio")
+STRIPS = {"section_uterus": ("uterus_inner", "uterus_outer"),
+          "section_vagina": ("vagina_inner", "vagina_outer")}
+#: meshes that do not move with the arms (drawn as compiled)
+STATIC = ("uterus", "section_uterus")
+
+
+def _grid_faces(n_phi: int, n_s: int, wrap: bool, flip: bool) -> np.ndarray:
+    i = np.arange(n_phi if wrap else n_phi - 1)[:, None]
+    k = np.arange(n_s - 1)[None, :]
+    a, b = i * n_s + k, ((i + 1) % n_phi) * n_s + k
+    c, d = b + 1, a + 1
+    tri = np.concatenate([np.stack([a, b, c], -1), np.stack([a, c, d], -1)]).reshape(-1, 3)
+    return tri[:, ::-1] if flip else tri
+
+
+class Anatomy:
+    """The anatomy's meshes in one scene: their fixed topology, and their vertices at any
+    pose of the arms. ``facing`` (rad): the azimuth a cutaway camera looks from, whose half
+    is left out and replaced by the section (context surfaces included); None draws the
+    cervix alone, whole. ``whole=False``: only the thin covering through the arms (the
+    mechanism view)."""
+
+    def __init__(self, p, arm_azimuth_deg: Sequence[float], facing: float | None,
+                 whole: bool = True):
+        self.sizes = Sizes.of(p)
+        if not whole:
+            self.meshes = COVERING
+        elif facing is None:  # from outside: the cervix alone, see-through
+            self.meshes = {k: MESHES[k] for k in ("cervix", "canal")}
+        else:
+            self.meshes = MESHES
+        self.sectioned = whole and facing is not None
+        self.first_azimuth = math.radians(arm_azimuth_deg[0])
+        self.facing = facing
+        if facing is None:
+            self.phi = 2.0 * math.pi * np.arange(N_AZIMUTH) / N_AZIMUTH
+        else:  # the far half, from one cut to the other
+            self.phi = facing + math.pi / 2.0 + math.pi * np.arange(N_AZIMUTH // 2 + 1) / (N_AZIMUTH // 2)
+        self.wrap = facing is None
+        self._ids: dict[str, tuple[int, int, int, int]] = {}
+
+    # -- geometry --------------------------------------------------------------------------
+    def surfaces(self, theta: Sequence[float], moving_only: bool = False
+                 ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Every mesh (``moving_only``: those that move with the arms) in world coordinates
+        at the arms' R1 angles ``theta``: name -> (vertices (n, 3), unit normals (n, 3),
+        faces (f, 3))."""
+        th = theta_field(theta, self.phi, self.first_azimuth)
+        prof = profiles(self.sizes, th)
+        cos, sin = np.cos(self.phi)[:, None], np.sin(self.phi)[:, None]
+        out = {}
+        for name, parts in self.meshes.items():
+            if moving_only and name in STATIC:
+                continue
+            verts, norms, faces, base = [], [], [], 0
+            for key, flip in parts:
+                curve = prof[key]
+                pts = np.stack([curve[..., 0] * cos, curve[..., 0] * sin, curve[..., 1]], axis=-1)
+                verts.append(pts.reshape(-1, 3))
+                norms.append(self._normals(pts, flip).reshape(-1, 3))
+                faces.append(base + _grid_faces(*curve.shape[:2], self.wrap, flip))
+                base += curve.shape[0] * curve.shape[1]
+            out[name] = (np.concatenate(verts), np.concatenate(norms), np.concatenate(faces))
+        if self.sectioned:
+            out.update(self._sections(prof, moving_only))
+        return out
+
+    def _normals(self, pts: np.ndarray, flip: bool) -> np.ndarray:
+        """Smooth normals of a revolved grid (azimuth x along the profile x 3)."""
+        if self.wrap:
+            d_phi = np.roll(pts, -1, axis=0) - np.roll(pts, 1, axis=0)
+        else:
+            d_phi = np.gradient(pts, axis=0)
+        n = np.cross(d_phi, np.gradient(pts, axis=1))
+        length = np.linalg.norm(n, axis=-1, keepdims=True)
+        # where the profile has no length (a canal effaced away) any unit normal will do
+        n = np.where(length > 1e-12, n / np.maximum(length, 1e-300), np.array([0.0, 0.0, 1.0]))
+        return -n if flip else n
+
+    def _sections(self, prof: dict[str, np.ndarray], moving_only: bool
+                  ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The cut faces at the two ends of the half drawn, facing the camera: the cervix
+        wall (a convex polygon, fanned) and the thin walls (strips between their faces)."""
+        toward = np.array([math.cos(self.facing), math.sin(self.facing), 0.0])
+        out = {}
+        for name in ("section_cervix", *STRIPS):
+            if moving_only and name in STATIC:
+                continue
+            verts, faces, base = [], [], 0
+            for j in (0, len(self.phi) - 1):
+                if name in STRIPS:
+                    a, b = (prof[k][j] for k in STRIPS[name])
+                    pts2, tri = np.concatenate([a, b]), _strip(len(a))
+                else:
+                    pts2 = np.concatenate([prof[k][j] if i == 0 else prof[k][j][1:]
+                                           for i, k in enumerate(WALL_POLYGON)])
+                    tri = _fan(len(pts2))
+                c, s = math.cos(self.phi[j]), math.sin(self.phi[j])
+                pts = np.stack([pts2[:, 0] * c, pts2[:, 0] * s, pts2[:, 1]], axis=-1)
+                e1, e2 = pts[tri[:, 1]] - pts[tri[:, 0]], pts[tri[:, 2]] - pts[tri[:, 0]]
+                back = np.cross(e1, e2) @ toward < 0.0  # wind every face towards the camera
+                verts.append(pts)
+                faces.append(base + np.where(back[:, None], tri[:, ::-1], tri))
+                base += len(pts)
+            v = np.concatenate(verts)
+            out[name] = (v, np.broadcast_to(toward, v.shape).copy(), np.concatenate(faces))
+        return out
+
+    def landmarks(self, theta: Sequence[float], azimuth: float) -> dict[str, np.ndarray]:
+        """Points to label, on the canal wall at ``azimuth``: the internal os (the arm tip's
+        edge) and the external os (the canal's exit)."""
+        th = theta_field(theta, np.array([azimuth]), self.first_azimuth)
+        prof = profiles(self.sizes, th)
+        c, s = math.cos(azimuth), math.sin(azimuth)
+        world = {name: np.array([pt[0] * c, pt[0] * s, pt[1]]) for name, pt in
+                 (("internal os", prof["canal"][0, 0]), ("external os", prof["canal"][0, -1]),
+                  ("outer wall", prof["portio"][0, -1]), ("vaginal wall", prof["vagina_outer"][0, -1]))}
+        return world
+
+    def add_rim(self, scene: mujoco.MjvScene, theta: Sequence[float]) -> None:
+        """The covering's opening as a dark rim of capsules (the mechanism view)."""
+        th = theta_field(theta, self.phi, self.first_azimuth)
+        r = kinematics.opening_radius(th, self.sizes.l, self.sizes.s0)
+        ring = np.stack([r * np.cos(self.phi), r * np.sin(self.phi),
+                         -kinematics.effacement(th, self.sizes.l)], axis=-1)
+        ends = np.roll(ring, -1, axis=0) if self.wrap else ring[1:]
+        for a, b in zip(ring, ends):
+            add_capsule(scene, a, b, 0.0006, OPENING_RGBA)
+
+    # -- the scene model ---------------------------------------------------------------------
+    def attach(self, spec: mujoco.MjSpec, see_through: bool) -> None:
+        """Add the meshes (at a generic pose, so that no vertex coincides) and their geoms,
+        visual only."""
+        for name, (v, _, f) in self.surfaces(np.full(1, 0.6)).items():
+            mesh = spec.add_mesh(name=PREFIX + name, uservert=v.ravel().tolist(),
+                                 userface=f.ravel().tolist())
+            mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+            rgba = list(COLORS[name])
+            if see_through:
+                rgba[3] = SEE_THROUGH_ALPHA[name]
+            # moist tissue, not plastic: less specular than MuJoCo's default material
+            spec.add_material(name=PREFIX + name, rgba=rgba, specular=SPECULAR, shininess=0.3)
+            spec.worldbody.add_geom(name=PREFIX + name, type=mujoco.mjtGeom.mjGEOM_MESH,
+                                    meshname=PREFIX + name, contype=0, conaffinity=0, group=1,
+                                    material=PREFIX + name)
+
+    def bind(self, m: mujoco.MjModel) -> None:
+        for name in self.surfaces(np.full(1, 0.6)):
+            mid = m.mesh(PREFIX + name).id
+            self._ids[name] = (mid, m.geom(PREFIX + name).id, int(m.mesh_vertadr[mid]),
+                               int(m.mesh_normaladr[mid]))
+
+    def update(self, m: mujoco.MjModel, d: mujoco.MjData, context: mujoco.MjrContext,
+               theta: Sequence[float]) -> None:
+        """Rewrite every moving mesh at ``theta`` in its geom's frame (the compiler moved
+        each mesh to its own inertial frame) and upload it; the current GL context must be
+        the renderer's. The uterine segment stays as compiled."""
+        for name, (v, n, _) in self.surfaces(theta, moving_only=True).items():
+            mid, gid, vadr, nadr = self._ids[name]
+            rot = d.geom_xmat[gid].reshape(3, 3)
+            m.mesh_vert[vadr:vadr + len(v)] = (v - d.geom_xpos[gid]) @ rot
+            m.mesh_normal[nadr:nadr + len(n)] = n @ rot
+            mujoco.mjr_uploadMesh(m, context, mid)
+
+
+def _fan(n: int) -> np.ndarray:
+    i = np.arange(1, n - 1)
+    return np.stack([np.zeros_like(i), i, i + 1], axis=-1)
+
+
+def _strip(n: int) -> np.ndarray:
+    """Faces between a curve's n points (0..n-1) and its twin's (n..2n-1)."""
+    i = np.arange(n - 1)
+    return np.concatenate([np.stack([i, i + 1, n + i + 1], -1), np.stack([i, n + i + 1, n + i], -1)])

@@ -1,0 +1,206 @@
+"""What a training video's frame shows besides the 3-D scene: the read-out, labels with
+leader lines, a scale bar, the clinician's dilation gauge and an inset cervicograph.
+
+All of it is drawn with Pillow into the rendered image, from the run's own columns (the
+dilation at the frame's time, the curve up to it) and from points the renderer projects
+(the labels' anchors, the scale at the section). Layout choices: docs/rendering.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from cervixmj.trajectory import Trajectory
+
+GAUGE_CM = tuple(range(1, 11))  # the gauge's circles, 1-10 cm across
+WHITE, DIM = (255, 255, 255, 255), (200, 205, 215, 255)
+PANEL = (0, 0, 0, 150)
+MARK = (250, 200, 70, 255)  # the current opening, the curve's head, the timeline
+
+
+@dataclasses.dataclass(frozen=True)
+class Label:
+    """A text at ``text_xy`` (pixels, its left end, vertically centred) with a leader line
+    to ``anchor_xy``."""
+
+    text: str
+    anchor_xy: tuple[float, float]
+    text_xy: tuple[float, float]
+
+
+def _font(size: int) -> ImageFont.ImageFont:
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1 has one fixed bitmap font
+        return ImageFont.load_default()
+
+
+class Annotator:
+    """Draws the 2-D layers of a frame of ``run`` at ``size`` (pixels). What never changes
+    (the panels, the gauge's circles, the cervicograph's axes) is drawn once and blended in;
+    only what moves is drawn each frame."""
+
+    def __init__(self, run: Trajectory, size: tuple[int, int], gauge: bool, inset: bool):
+        self.width, self.height = w, h = size
+        self.unit = max(12, w // 48)  # the read-out's font size; all else scales with it
+        self.font, self.small = _font(self.unit), _font(max(10, int(self.unit * 0.8)))
+        self.pad, self.line = self.unit // 2, int(self.unit * 1.35)
+        self.time_s = np.asarray(run["time_s"], dtype=float)
+        self.dilation_cm = np.asarray(run["dilation_cm"], dtype=float)
+        self.gauge, self.inset = gauge, inset
+        # The inset: the top-right corner; the gauge: the bottom right, above the timeline.
+        self.inset_box = (int(0.66 * w), self.pad, w - self.pad, self.pad + int(0.27 * h))
+        g_left = int(0.48 * w)
+        self.gauge_scale = s = (w - self.pad - g_left - 2 * self.pad) / (sum(GAUGE_CM) + 0.4 * 9)
+        self.gauge_box = (g_left, h - 3 * self.pad - int(10 * s) - self.line, w - self.pad,
+                          h - 2 * self.pad)
+        self.gauge_base = self.gauge_box[3] - self.line  # the circles stand on this line
+        self.gauge_x, x = [], g_left + self.pad
+        for cm in GAUGE_CM:
+            self.gauge_x.append(x + cm * s / 2)
+            x += cm * s + 0.4 * s
+        # The cervicograph's plot area and scales.
+        x0, y0, x1, y1 = self.inset_box
+        tick = _font_width(self.small, "10")
+        self.plot = (x0 + 2 * self.pad + tick, y0 + self.pad + self.line, x1 - 2 * self.pad,
+                     y1 - self.pad - self.line)
+        self.end_h = self.time_s[-1] / 3600.0 if self.time_s[-1] > 0 else 1.0
+        self.layers = self._static_layers()
+
+    def _xy(self, t_h: np.ndarray, cm: np.ndarray) -> np.ndarray:
+        left, top, right, bottom = self.plot
+        return np.stack([left + (right - left) * np.asarray(t_h) / self.end_h,
+                         bottom - (bottom - top) * np.clip(cm, 0, 10) / 10.0], axis=-1)
+
+    def _static_layers(self) -> list[tuple[tuple[int, int, int, int], np.ndarray, np.ndarray]]:
+        """(box, premultiplied colour x 255, 255 - alpha) of each fixed panel, for blending."""
+        boxes = ([self.gauge_box] if self.gauge else []) + ([self.inset_box] if self.inset else [])
+        if not boxes:
+            return []
+        img = Image.new("RGBA", (self.width, self.height), (0, 0, 0, 0))
+        draw = ImageDraw.Draw(img, "RGBA")
+        for box in boxes:
+            draw.rectangle(box, fill=PANEL)
+        if self.gauge:
+            s = self.gauge_scale
+            for cm, cx in zip(GAUGE_CM, self.gauge_x):
+                r = cm * s / 2
+                draw.ellipse((cx - r, self.gauge_base - 2 * r, cx + r, self.gauge_base),
+                             outline=DIM, width=max(1, self.unit // 12))
+                draw.text((cx, self.gauge_base + 2), str(cm), font=self.small, fill=DIM, anchor="mt")
+        if self.inset:
+            x0, y0, _, _ = self.inset_box
+            left, top, right, bottom = self.plot
+            draw.text((x0 + self.pad, y0 + self.pad // 2), "Cervicograph", font=self.small, fill=WHITE)
+            for cm in (0, 5, 10):
+                (_, y), = self._xy(np.zeros(1), np.array([cm]))
+                draw.line((left, y, right, y), fill=(255, 255, 255, 60 if cm else 160))
+                draw.text((left - self.pad // 2, y), str(cm), font=self.small, fill=DIM, anchor="rm")
+            draw.line((left, top, left, bottom), fill=(255, 255, 255, 160))
+            for t_h in sorted({0, int(self.end_h)}):
+                (x, _), = self._xy(np.array([t_h]), np.zeros(1))
+                draw.text((x, bottom + 2), f"{t_h} h", font=self.small, fill=DIM, anchor="mt")
+            draw.text((right, top - 2), "cm", font=self.small, fill=DIM, anchor="rb")
+        rgba = np.asarray(img).astype(np.uint16)
+        layers = []
+        for x0, y0, x1, y1 in boxes:
+            part = rgba[y0:y1 + 1, x0:x1 + 1]
+            alpha = part[..., 3:]
+            layers.append(((x0, y0, x1 + 1, y1 + 1), part[..., :3] * alpha, 255 - alpha))
+        return layers
+
+    def draw(self, frame: np.ndarray, t_s: float, lines: list[str], labels: list[Label],
+             px_per_cm: float | None) -> np.ndarray:
+        for (x0, y0, x1, y1), colour, keep in self.layers:
+            region = frame[y0:y1, x0:x1]
+            region[:] = (region * keep + colour + 127) // 255
+        img = Image.fromarray(frame)
+        draw = ImageDraw.Draw(img, "RGBA")
+        self._readout(draw, lines)
+        for label in labels:
+            self._label(draw, label)
+        if px_per_cm is not None:
+            self._scale_bar(draw, px_per_cm)
+        dilation = float(np.interp(t_s, self.time_s, self.dilation_cm))
+        if self.gauge:
+            self._gauge(draw, dilation)
+        if self.inset:
+            self._cervicograph(draw, t_s, dilation)
+        end = self.time_s[-1]
+        progress = t_s / end if end > 0 else 1.0
+        # A thin timeline along the bottom edge: how far into the induction this frame is.
+        draw.rectangle((0, self.height - self.pad // 2 - 2, int(progress * self.width), self.height),
+                       fill=(240, 200, 90, 220))
+        return np.asarray(img)
+
+    def _readout(self, draw: ImageDraw.ImageDraw, lines: list[str]) -> None:
+        w = max(draw.textlength(text, font=self.font) for text in lines)
+        draw.rectangle((self.pad, self.pad, int(3 * self.pad + w),
+                        2 * self.pad + self.line * len(lines)), fill=PANEL)
+        for n, text in enumerate(lines):
+            draw.text((2 * self.pad, self.pad * 1.5 + n * self.line), text, font=self.font, fill=WHITE)
+
+    def _label(self, draw: ImageDraw.ImageDraw, label: Label) -> None:
+        (ax, ay), (tx, ty) = label.anchor_xy, label.text_xy
+        w = draw.textlength(label.text, font=self.small)
+        tx = min(max(tx, self.pad), self.width - self.pad - w)  # keep the text in the frame
+        near = tx if abs(tx - ax) < abs(tx + w - ax) else tx + w
+        draw.line((ax, ay, near, ty), fill=WHITE, width=max(1, self.unit // 12))
+        r = max(2, self.unit // 6)
+        draw.ellipse((ax - r, ay - r, ax + r, ay + r), fill=WHITE)
+        box = draw.textbbox((tx, ty), label.text, font=self.small, anchor="lm")
+        draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=PANEL)
+        draw.text((tx, ty), label.text, font=self.small, fill=WHITE, anchor="lm")
+
+    def _scale_bar(self, draw: ImageDraw.ImageDraw, px_per_cm: float) -> None:
+        """1 cm (or 5 mm / 2 cm, whichever is closest to 1/8 of the width) at the section."""
+        cm = min((0.5, 1.0, 2.0), key=lambda c: abs(c * px_per_cm - self.width / 8))
+        x0, y = 2 * self.pad, self.height - 3 * self.pad - self.line // 2
+        x1 = x0 + cm * px_per_cm
+        thick = max(2, self.unit // 5)
+        draw.rectangle((x0 - self.pad, y - self.line - self.pad, x1 + self.pad, y + thick + self.pad),
+                       fill=PANEL)
+        draw.rectangle((x0, y, x1, y + thick), fill=WHITE)
+        for x in (x0, x1):
+            draw.line((x, y - thick, x, y + thick), fill=WHITE, width=max(1, thick // 2))
+        text = f"{cm:g} cm" if cm >= 1 else f"{10 * cm:g} mm"
+        draw.text(((x0 + x1) / 2, y - self.pad // 2), text, font=self.small, fill=WHITE, anchor="mb")
+
+    def _gauge(self, draw: ImageDraw.ImageDraw, dilation_cm: float) -> None:
+        """The current opening over the circles 1-10 cm: a disc of its own width at the
+        gauge's scale, sliding along the row between the circles it lies between."""
+        s, base = self.gauge_scale, self.gauge_base
+        d = min(max(dilation_cm, 0.0), GAUGE_CM[-1])
+        first = self.gauge_x[0]
+        cx = float(np.interp(d, GAUGE_CM, self.gauge_x)) if d >= 1 else first - (1 - d) * s / 2
+        r = d * s / 2
+        if r >= 0.5:
+            draw.ellipse((cx - r, base - 2 * r, cx + r, base), fill=(250, 200, 70, 170),
+                         outline=MARK, width=max(1, self.unit // 8))
+        x0, y0, _, _ = self.gauge_box
+        draw.text((x0 + self.pad, y0 + self.pad // 2), f"Opening {dilation_cm:4.2f} cm",
+                  font=self.small, fill=MARK)
+
+    def _cervicograph(self, draw: ImageDraw.ImageDraw, t_s: float, dilation_cm: float) -> None:
+        """Dilation against time, 0-10 cm over the whole run, drawn up to this frame."""
+        shown = self.time_s <= t_s
+        t_h = np.append(self.time_s[shown], t_s) / 3600.0
+        pts = self._xy(t_h, np.append(self.dilation_cm[shown], dilation_cm))
+        if len(pts) > 1:
+            draw.line([tuple(p) for p in pts], fill=MARK, width=max(2, self.unit // 8))
+        hx, hy = pts[-1]
+        r = max(2, self.unit // 5)
+        draw.ellipse((hx - r, hy - r, hx + r, hy + r), fill=MARK)
+
+
+def _font_width(font: ImageFont.ImageFont, text: str) -> float:
+    return ImageDraw.Draw(Image.new("L", (1, 1))).textlength(text, font=font)
+
+
+def px_per_cm_at(depth_m: float, fovy_deg: float, height: int) -> float:
+    """Pixels per centimetre in a plane ``depth_m`` in front of a perspective camera."""
+    return 0.01 * 0.5 * height / math.tan(math.radians(fovy_deg) / 2.0) / depth_m
