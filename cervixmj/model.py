@@ -73,6 +73,12 @@ def apply_arm(spec: mujoco.MjSpec, p: Params, suffix: str = "") -> None:
 def apply_options(spec: mujoco.MjSpec, p: Params) -> None:
     spec.option.timestep = p.timestep_s
     spec.option.gravity = [0.0, 0.0, -p.gravity_m_per_s2]
+    if p.armature_time_s == 0.0:
+        # True inertia (docs/phantom.md): the 1 mg sliders cannot carry the traction through a
+        # soft loop closure; under `discrete` a time constant far below the step closes the
+        # loop within each step (equality rows are taken as authored).
+        for equality in spec.equalities:
+            equality.solref = [0.01 * p.timestep_s, 1.0]
 
 
 EMPTY_PREFIX_WARNING = "Attaching a spec with an empty prefix"

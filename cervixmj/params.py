@@ -43,7 +43,8 @@ CORE: tuple[Param, ...] = (
     _paper("rate_ramp_s", "s", "half-cosine ramp of the desired rate from 0 to target",
            Bounds(0.0, 36000.0, True)),
     _paper("target_dilation_rate_cm_per_h", "cm/h", "desired diameter rate; its half, the "
-           "radius rate, is what the controller holds", Bounds(0.0, 20.0, True)),
+           "radius rate, is what the controller holds (above 20: compressed time, docs/phantom.md)",
+           Bounds(0.0, 1e5, True)),
     _paper("pin_gain", "N m/rad per cm/h", "K1 = pin_gain * radius-rate error [cm/h]",
            Bounds(0.0, 1e4)),
     _paper("slide_gain", "N/m per cm/h", "K2 = slide_gain * radius-rate error [cm/h]",
@@ -56,9 +57,10 @@ CORE: tuple[Param, ...] = (
           "whole (a balloon moving more than it may in one step); docs/numerics.md",
           Bounds(1e-4, 60.0)),
     param("armature_time_s", 0.05, "s", "inertia regularisation: joint armature = this x "
-          "damping; smaller needs a smaller timestep (models/README.md)", Bounds(0.0, 10.0, True)),
+          "damping; smaller needs a smaller timestep (models/README.md); 0 = the true inertia "
+          "(accelerated phantom runs, docs/phantom.md)", Bounds(0.0, 10.0)),
     param("sample_interval_s", 60.0, "s", "spacing of trajectory.csv rows in simulated time",
-          Bounds(1e-3, 3600.0)),
+          Bounds(1e-4, 3600.0)),
     param("device", "rigid_balloon", "", "what pushes on the cervix (cervixmj/devices/)",
           Bounds(choices=tuple(devices.REGISTRY))),
     param("tissue_law", "rate_feedback", "", "what sets K1 and K2 each step (cervixmj/laws/)",

@@ -232,6 +232,10 @@ class RigidBalloon(Device):
               "the wall, docs/full-model.md)", Bounds(0.0, 0.3), OWNER),
         param("traction_angle_deg", 0.0, "deg", "tilt of the catheter's pull off the canal axis, "
               "towards arm 0", Bounds(-45.0, 45.0), OWNER),
+        param("balloon_damping_N_s_per_m", 100.0, "N s/m", "rigid balloon: damping of its free "
+              "joint, regularisation at 10 s steps (drag 0.006 % of the traction); a "
+              "time-compressed phantom run divides it like every damping (docs/phantom.md)",
+              Bounds(0.0, 1e4), OWNER),
     )
 
     def check(self, p: Params) -> None:
@@ -252,6 +256,7 @@ class RigidBalloon(Device):
             geom.condim = 3
             geom.friction = [p.balloon_friction, 0.0, 0.0]
         spec.body("balloon").pos = [0.0, 0.0, axial + GAP_M]  # on the closed os's inner face
+        spec.joint("balloon").damping[0] = p.balloon_damping_N_s_per_m
         add_arm_sensors(spec, variant)
         add_traction(spec, p)
 
