@@ -17,7 +17,7 @@ from cervixmj import control, reference, variants
 from cervixmj.cli import main
 from cervixmj.outputs import load_run, read_csv
 from cervixmj.parameter import ParameterError
-from cervixmj.phantom import PhantomController, accelerate, motors, runs, scaling, sizing
+from cervixmj.phantom import PhantomController, accelerate, find_fastest, motors, runs, scaling, sizing
 from cervixmj.phantom.departure import departure_pct
 from cervixmj.simulation import simulate
 
@@ -96,6 +96,19 @@ def test_departure_is_zero_against_itself_and_large_when_inertia_dominates(short
     assert short_run.trajectory.summary["faithful"] is True
     too_fast = runs.run_accelerated(quarter, 0.3, clinical=short_run.clinical)
     assert too_fast.departure["worst"] > 2.0 and too_fast.departure["peak_k"] > 10.0
+
+
+def test_the_search_brackets_the_fastest_faithful_duration(quarter, tmp_path):
+    """Up from the shortest D (0.252 s: 71 % off), doubling to the first faithful one, then
+    bisecting (coarsely here: to a factor 1.5, three runs)."""
+    found = find_fastest(quarter, rel_tol=0.5)
+    durations = [row["duration_s"] for row in found.tried]
+    assert durations[:2] == pytest.approx([0.252, 0.504]) and len(durations) == 3
+    assert [row["faithful"] for row in found.tried] == [False, True, False]
+    assert found.fastest_s == pytest.approx(0.504) and not found.at_range_limit
+    assert found.run.departure["worst"] <= 2.0 < found.tried[2]["worst_pct"]
+    found.write(tmp_path)
+    assert read_csv(tmp_path / "departure.csv")["duration_s"] == pytest.approx(sorted(durations), rel=1e-3)
 
 
 def test_phantom_controller_gives_the_simulators_K(short_run):
