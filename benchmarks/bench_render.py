@@ -30,10 +30,11 @@ def one_video(size: tuple[int, int], out: Path, camera: str, extras: render.Extr
     """(simulate, render, encode) seconds, and a digest of the frames."""
     p = defaults("full")
     t0 = time.perf_counter()
-    traj = simulate(p, "pin", "full")
-    t1 = time.perf_counter()
-    frames = render.render_frames(traj, seconds=30, fps=30, size=size, camera_name=camera,
-                                  extras=extras, workers=workers)
+    with render.start_workers(900, workers) as pool:  # as cervixmj render: they start first
+        traj = simulate(p, "pin", "full")
+        t1 = time.perf_counter()
+        frames = render.render_frames(traj, seconds=30, fps=30, size=size, camera_name=camera,
+                                      extras=extras, workers=pool)
     t2 = time.perf_counter()
     render.write(frames, out, "mp4", 30)
     t3 = time.perf_counter()

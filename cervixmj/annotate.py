@@ -99,7 +99,9 @@ class Annotator:
             for cm in (0, 5, 10):
                 (_, y), = self._xy(np.zeros(1), np.array([cm]))
                 draw.line((left, y, right, y), fill=(255, 255, 255, 60 if cm else 160))
-                draw.text((left - self.pad // 2, y), str(cm), font=self.small, fill=DIM, anchor="rm")
+                if cm:  # (0 is where the time axis starts)
+                    draw.text((left - self.pad // 2, y), str(cm), font=self.small, fill=DIM,
+                              anchor="rm")
             draw.line((left, top, left, bottom), fill=(255, 255, 255, 160))
             for t_h in sorted({0, int(self.end_h)}):
                 (x, _), = self._xy(np.array([t_h]), np.zeros(1))
@@ -148,6 +150,11 @@ class Annotator:
         (ax, ay), (tx, ty) = label.anchor_xy, label.text_xy
         w = draw.textlength(label.text, font=self.small)
         tx = min(max(tx, self.pad), self.width - self.pad - w)  # keep the text in the frame
+        half = self.line / 2
+        for used, box in ((self.gauge, self.gauge_box), (self.inset, self.inset_box)):
+            x0, y0, x1, y1 = box  # off the panels: above the gauge, below the inset
+            if used and tx < x1 and tx + w > x0 and ty + half > y0 and ty - half < y1:
+                ty = y0 - half - 2 if box is self.gauge_box else y1 + half + 2
         near = tx if abs(tx - ax) < abs(tx + w - ax) else tx + w
         draw.line((ax, ay, near, ty), fill=WHITE, width=max(1, self.unit // 12))
         r = max(2, self.unit // 6)

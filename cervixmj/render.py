@@ -18,12 +18,14 @@ says so in one line when no backend can be created.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import multiprocessing
 import os
+import signal
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import mujoco
@@ -74,10 +76,13 @@ class Extras:
 SCENE_WIDTH_M = 0.0225
 
 
+def frame_count(seconds: float, fps: int) -> int:
+    return max(int(round(seconds * fps)), 1)
+
+
 def frame_times(end_time_s: float, seconds: float, fps: int) -> np.ndarray:
     """Induction time of each frame: the whole run compressed into the video."""
-    n = max(int(round(seconds * fps)), 1)
-    return np.linspace(0.0, end_time_s, n)
+    return np.linspace(0.0, end_time_s, frame_count(seconds, fps))
 
 
 def surface_points(p, theta: Sequence[float]) -> np.ndarray:
@@ -252,11 +257,12 @@ def render_frames(run: Trajectory, *, seconds: float = 30.0, fps: int = 30,
                   size: tuple[int, int] = (1280, 720), camera_name: str = "sagittal",
                   progress: Callable[[int, int], None] | None = None,
                   times: np.ndarray | None = None, extras: Extras = Extras(),
-                  workers: int = 1) -> np.ndarray:
+                  workers: int | Workers = 1) -> np.ndarray:
     """All frames (n x height x width x 3, uint8) of a recorded induction (an engine run,
     fresh or read back with ``cervixmj.load_run``); ``times`` (induction seconds) replaces
-    the video's even spacing, for stills. ``workers`` > 1 splits the frames over that many
-    processes (this one included); the frames are the same bit for bit."""
+    the video's even spacing, for stills. ``workers`` > 1 splits the frames over up to that
+    many processes (this one included; fewer for a short clip), or give :class:`Workers`
+    started ahead; the frames are the same bit for bit."""
     if run.qpos is None:
         raise ValueError("render_frames needs an engine trajectory (cervixmj.simulate)")
     if camera_name not in CAMERAS:
@@ -264,16 +270,35 @@ def render_frames(run: Trajectory, *, seconds: float = 30.0, fps: int = 30,
     end_s = run.summary["end_time_h"] * 3600.0
     times = frame_times(end_s, seconds, fps) if times is None else np.asarray(times, dtype=float)
     job = _Job(run, times, size, camera_name, extras)
-    workers = min(workers, len(times) // MIN_FRAMES_PER_PROCESS)
-    if workers <= 1:
-        frames = np.empty((len(times), size[1], size[0], 3), dtype=np.uint8)
-        with FrameRenderer(run, size, camera_name, extras) as fr:
-            for n, t in enumerate(times):
-                frames[n] = fr.render(t)
-                if progress is not None:
-                    progress(n + 1, len(times))
-        return frames
-    return _render_parallel(job, workers, progress)
+    if isinstance(workers, Workers):
+        return workers.render(job, progress)
+    if processes_for(len(times), workers) > 1:
+        with Workers(processes_for(len(times), workers)) as pool:
+            return pool.render(job, progress)
+    frames = np.empty((len(times), size[1], size[0], 3), dtype=np.uint8)
+    with FrameRenderer(run, size, camera_name, extras) as fr:
+        for n, t in enumerate(times):
+            frames[n] = fr.render(t)
+            if progress is not None:
+                progress(n + 1, len(times))
+    return frames
+
+
+def processes_for(n_frames: int, workers: int) -> int:
+    """How many of ``workers`` processes a video of ``n_frames`` is worth."""
+    return max(1, min(workers, n_frames // MIN_FRAMES_PER_PROCESS))
+
+
+@contextlib.contextmanager
+def start_workers(n_frames: int, workers: int) -> Iterator[int | Workers]:
+    """What ``render_frames(workers=...)`` should get for a video of ``n_frames``: worker
+    processes started now (so that they import while the run is simulated), or 1."""
+    n = processes_for(n_frames, workers)
+    if n == 1:
+        yield 1
+        return
+    with Workers(n) as pool:
+        yield pool
 
 
 @dataclasses.dataclass(frozen=True)
@@ -284,6 +309,79 @@ class _Job:
     camera_name: str
     extras: Extras
 
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        return len(self.times), self.size[1], self.size[0], 3
+
+
+class Workers:
+    """``n`` - 1 worker processes (this one renders too) for one video, started ahead of it.
+
+    They are spawned, never forked: a forked OpenGL (EGL) context is not usable, and this
+    process may hold one. Each builds its own renderer, takes blocks of frames from a shared
+    counter (a worker still starting takes none and costs nothing) and writes them into one
+    shared-memory array. ``parent_renders=False`` leaves every frame to the workers (a
+    test's check that processes agree bit for bit)."""
+
+    def __init__(self, n: int, parent_renders: bool = True):
+        ctx = multiprocessing.get_context("spawn")
+        self.n, self.first = n, 1 if parent_renders else 0
+        self.claimed = ctx.Value("l", 0)  # the next unclaimed frame; its lock guards `taken`
+        self.done, self.taken = ctx.Array("l", n), ctx.Array("l", n)  # frames, blocks per process
+        self.errors = ctx.Queue()
+        self.tasks = [ctx.SimpleQueue() for _ in range(self.first, n)]
+        self.procs = [ctx.Process(target=_worker, daemon=True,
+                                  args=(q, self.claimed, self.done, self.taken, k, self.errors))
+                      for k, q in zip(range(self.first, n), self.tasks)]
+        self.used = False
+        for proc in self.procs:
+            proc.start()
+
+    def render(self, job: _Job, progress: Callable[[int, int], None] | None) -> np.ndarray:
+        if self.used:
+            raise RuntimeError("a Workers pool renders one video")
+        self.used = True
+        path, frames = _frames_file(job)
+        n = len(job.times)
+
+        def tick() -> None:
+            if progress is not None:
+                progress(sum(self.done[:]), n)
+
+        try:
+            for q in self.tasks:
+                q.put((job, path))
+            if self.first:
+                _take_blocks(job, frames, self.claimed, self.done, self.taken, 0, tick)
+            for k, proc in enumerate(self.procs, self.first):
+                while proc.is_alive():
+                    with self.claimed.get_lock():  # a worker cannot be claiming meanwhile
+                        if self.first and self.claimed.value >= n and self.taken[k] == 0:
+                            proc.terminate()  # still starting, and nothing left for it
+                    proc.join(0.05)
+                    tick()
+            if any(proc.exitcode not in (0, -signal.SIGTERM) for proc in self.procs) \
+                    or sum(self.done[:]) != n:
+                message = self.errors.get(timeout=1.0) if not self.errors.empty() else \
+                    "a worker stopped"
+                raise RenderError(f"render worker failed: {message}")
+        finally:
+            self.close()
+            os.unlink(path)  # the mapping stays until the array is gone
+        return frames
+
+    def close(self) -> None:
+        for proc in self.procs:
+            if proc.is_alive():
+                proc.terminate()
+            proc.join()
+
+    def __enter__(self) -> Workers:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
 
 def _frames_file(job: _Job) -> tuple[str, np.memmap]:
     """A shared-memory file (/dev/shm where there is one) mapped as the frames array, which
@@ -291,20 +389,21 @@ def _frames_file(job: _Job) -> tuple[str, np.memmap]:
     folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
     fd, path = tempfile.mkstemp(prefix="cervixmj-frames-", suffix=".u8", dir=folder)
     os.close(fd)
-    shape = (len(job.times), job.size[1], job.size[0], 3)
-    return path, np.memmap(path, dtype=np.uint8, mode="w+", shape=shape)
+    return path, np.memmap(path, dtype=np.uint8, mode="w+", shape=job.shape)
 
 
-def _take_blocks(job: _Job, frames: np.ndarray, claimed, done, me: int,
+def _take_blocks(job: _Job, frames: np.ndarray, claimed, done, taken, me: int,
                  tick: Callable[[], None] | None = None) -> None:
-    """Render blocks of frames until none is left: ``claimed`` is the next unclaimed frame
-    (shared), ``done[me]`` this process's count (shared)."""
+    """Render blocks of frames until none is left: ``claimed`` is the next unclaimed frame,
+    ``done[me]`` and ``taken[me]`` this process's frames and blocks (all shared)."""
     n = len(job.times)
     with FrameRenderer(job.run, job.size, job.camera_name, job.extras) as fr:
         while True:
             with claimed.get_lock():
                 start = claimed.value
                 claimed.value = start + BLOCK
+                if start < n:
+                    taken[me] += 1
             if start >= n:
                 return
             for i in range(start, min(start + BLOCK, n)):
@@ -314,59 +413,19 @@ def _take_blocks(job: _Job, frames: np.ndarray, claimed, done, me: int,
                     tick()
 
 
-def _worker(job: _Job, path: str, claimed, done, me: int, errors) -> None:
-    """A worker process: its own OpenGL context, writing into the shared frames file."""
+def _worker(tasks, claimed, done, taken, me: int, errors) -> None:
+    """A worker process: waits for its video, then renders blocks of it with its own OpenGL
+    context into the shared frames file."""
     try:
-        frames = np.memmap(path, dtype=np.uint8, mode="r+",
-                           shape=(len(job.times), job.size[1], job.size[0], 3))
-        _take_blocks(job, frames, claimed, done, me)
+        job, path = tasks.get()
+        frames = np.memmap(path, dtype=np.uint8, mode="r+", shape=job.shape)
+        _take_blocks(job, frames, claimed, done, taken, me)
         frames.flush()
     except KeyboardInterrupt:
         pass  # the parent was interrupted too, and says so
     except Exception as exc:  # noqa: BLE001 (reported by the parent in one line)
         errors.put(f"{type(exc).__name__}: {exc}")
         raise SystemExit(1) from None
-
-
-def _render_parallel(job: _Job, workers: int, progress: Callable[[int, int], None] | None,
-                     parent_renders: bool = True) -> np.ndarray:
-    """Frames split over ``workers`` processes in blocks taken in turn (so a worker still
-    starting costs nothing); spawned, never forked, since a forked OpenGL context is not
-    usable. ``parent_renders=False`` leaves every frame to the workers (a test's check)."""
-    ctx = multiprocessing.get_context("spawn")
-    path, frames = _frames_file(job)
-    claimed, done = ctx.Value("l", 0), ctx.Array("l", workers)
-    errors = ctx.Queue()
-    n = len(job.times)
-    first = 1 if parent_renders else 0
-    procs = [ctx.Process(target=_worker, args=(job, path, claimed, done, k, errors), daemon=True)
-             for k in range(first, workers)]
-
-    def tick() -> None:
-        if progress is not None:
-            progress(sum(done[:]), n)
-
-    try:
-        for proc in procs:
-            proc.start()
-        if parent_renders:
-            _take_blocks(job, frames, claimed, done, 0, tick)
-        for proc in procs:
-            while proc.is_alive():
-                if claimed.value >= n and done[procs.index(proc) + first] == 0 and parent_renders:
-                    proc.terminate()  # still starting and nothing left for it: not needed
-                proc.join(0.05)
-                tick()
-        if any(proc.exitcode not in (0, -15) for proc in procs) or sum(done[:]) != n:
-            message = errors.get(timeout=1.0) if not errors.empty() else "a worker stopped"
-            raise RenderError(f"render worker failed: {message}")
-    finally:
-        for proc in procs:
-            if proc.is_alive():
-                proc.terminate()
-                proc.join()
-        os.unlink(path)  # the mapping stays until the array is gone
-    return frames
 
 
 def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:
@@ -390,8 +449,9 @@ def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:
     try:
         if fmt == "gif":
             mediapy.write_video(tmp, frames, fps=fps, codec="gif")
-        else:
-            mediapy.write_video(tmp, frames, fps=fps, codec="h264")
+        else:  # x264's veryfast preset: 3x faster than its default here, no larger (rendering.md)
+            mediapy.write_video(tmp, frames, fps=fps, codec="h264",
+                                ffmpeg_args=["-preset", "veryfast"])
         os.replace(tmp, out)
     except Exception as exc:
         tmp.unlink(missing_ok=True)

@@ -240,13 +240,20 @@ def test_sagittal_frame_shows_labels_gauge_and_inset(induction):
 
 
 def test_workers_render_the_same_frames_bit_for_bit(induction):
-    """Two spawned processes (the parent only waits) give the frames of one process."""
+    """A spawned worker (this process only waits) gives the frames of this process."""
     kw = dict(size=(96, 64), camera_name="sagittal", extras=render.Extras())
     times = np.linspace(0.0, induction.summary["end_time_h"] * 3600.0, 13)
     one = render.render_frames(induction, times=times, **kw)
     job = render._Job(induction, times, kw["size"], kw["camera_name"], kw["extras"])
     seen = []
-    two = render._render_parallel(job, 2, lambda done, total: seen.append(done),
-                                  parent_renders=False)
+    with render.Workers(1, parent_renders=False) as workers:
+        two = workers.render(job, lambda done, total: seen.append(done))
+        assert workers.taken[:] == [4]  # 13 frames: 4 blocks, all taken by the worker
     assert np.array_equal(one, two) and one.std() > 10
     assert seen[-1] == 13 and seen == sorted(seen)
+    # Started ahead, with this process rendering too: a worker still importing when the
+    # clip is done is ended, not waited for, and the clip is the same.
+    with render.Workers(2) as workers:
+        three = render.render_frames(induction, times=times, workers=workers, **kw)
+    assert np.array_equal(one, three)
+    assert sum(workers.taken[:]) == 4 and not workers.procs[0].is_alive()
