@@ -434,3 +434,20 @@ def test_live_streaming_needs_a_viewer_and_reaches_one():
         max_time_h=0.2 / 3600.0)
     run, pacing = realtime.run_realtime(p, "pin", "quarter", speed=2.0, live_url=url)
     assert pacing.sim_s == pytest.approx(0.2) and run.summary["end_reason"] == "max_time"
+
+
+def test_realtime_flags_are_checked_before_anything_runs(tmp_path, capsys):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "o"
+    cases = {("--rerun-live",): "--rerun-live streams a paced run: add --realtime",
+             ("--realtime", "--rerun-live", f"rerun+http://127.0.0.1:{port}/proxy"):
+                 f"no rerun viewer listening at 127.0.0.1:{port}",
+             ("--realtime", "--realtime-speed", "0"): "--realtime-speed 0.0: must be in (0, 1000]",
+             ("--realtime", "--find-fastest"): "--realtime plays one run: drop --find-fastest"}
+    for flags, message in cases.items():
+        assert main(["phantom", "--duration-s", "10", "--out", str(out), *flags]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err, err
+        assert not out.exists()
