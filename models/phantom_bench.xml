@@ -32,7 +32,7 @@
   <default>
     <!--
       The linkage is rigid metal: the loop-closing equalities are nearly hard (solimp
-      0.9999) with a 2 ms time constant (8 physics steps; MuJoCo's constraints need at least
+      0.9999) with a 2 ms time constant (4 physics steps; MuJoCo's constraints need at least
       two). The cervix models' 20 ms relies on their large armature; here the passive
       carriages are light.
     -->
@@ -106,10 +106,11 @@
       </body>
       <!--
         The carriages of P1 (lateral, the P1 motor's) and P2 (axial), and the os pin R2.
-        They are 1 g of aluminium each, counterweighted (gravcomp 1): their weight would add
-        10 % to the 0.12 kg-force a quarter of the traction is, and the cervix models' helpers
-        are weightless too. Their mass keeps the loop closure stiff against the traction
-        that acts on P2 (the cervix models' 1 mg helpers rely on armature for that).
+        They are 1 g of aluminium each, counterweighted (gravcomp 1): the 2 g that P2 carries
+        would add 1.6 % to the 125 g a quarter of the traction is, and the cervix models'
+        helpers are weightless too. Their mass keeps the loop closure stiff against the
+        traction that acts on P2 (the cervix models' 1 mg helpers need armature, or with the
+        true inertia a loop closure as stiff as one step, for that).
       -->
       <body name="lateral" gravcomp="1">
         <joint name="P1" class="lateral"/>
