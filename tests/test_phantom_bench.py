@@ -309,10 +309,13 @@ def test_the_explicit_law_on_measured_rates_cannot_drive_the_bench(simulated):
 
 # --- ending a session: either side stopping, vanishing or falling silent -----------------
 
-def test_a_controller_killed_or_gone_silent_stops_the_bench_at_zero_torque(tmp_path):
+def test_a_controller_killed_silent_or_stale_stops_the_bench_at_zero_torque(tmp_path):
     """20 states answered, the 21st not: the controller's socket reset (as the kernel
-    resets a killed process's), or the controller merely silent past --timeout-s."""
-    for how in ("killed", "silent"):
+    resets a killed process's), the controller merely silent past --timeout-s, or its
+    answer one for the previous state (stale)."""
+    said = {"killed": "lost the controller", "silent": "no command for state 20 within 0.5 s",
+            "stale": "a command for state 19 while state 20 waits for its own: stale or out of order"}
+    for how, why in said.items():
         out = tmp_path / how
         proc, first = _start_bench("--tcp", "0", "--duration-s", str(D_S), "--out", str(out),
                                    "--timeout-s", "0.5", "--log-every", "1")
@@ -326,14 +329,15 @@ def test_a_controller_killed_or_gone_silent_stops_the_bench_at_zero_torque(tmp_p
         if how == "killed":  # linger 0: close with a reset, as for a killed process
             link.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
             link.close()
+        elif how == "stale":
+            link.send(protocol.message("command", seq=19, k=[0.05, 0.0] * 4))
         rc, _, err = _finish(proc)
-        if how == "silent":  # the bench said why before it left
-            with pytest.raises(protocol.PeerError, match="no command for state 20 within 0.5 s"):
+        if how != "killed":  # the bench said why before it left
+            with pytest.raises(protocol.PeerError, match=why):
                 link.receive(5.0)
             link.close()
         assert rc == 1 and err.count("\n") == 1
-        assert ("lost the controller" if how == "killed" else "no command for state 20 within 0.5 s") in err
-        assert "motors at zero torque" in err
+        assert why in err and "motors at zero torque" in err
         cols = read_csv(out / "trajectory.csv")
         assert cols["torque_R1_0_N_m"][-2] != 0.0 and cols["torque_R1_0_N_m"][-1] == 0.0
         assert cols["time_s"][-1] == pytest.approx(0.021, abs=1e-9)  # it did not step on
