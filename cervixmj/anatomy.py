@@ -3,8 +3,8 @@
 The cervix is a thick-walled tube skinned over the arms: its inner face follows each arm's
 link line (the canal surface a balloon touches, whose width is ``dilation_cm``) down to the
 internal os, then the canal runs straight to the external os, so the canal shortens as the
-cervix effaces. Around it: the lower uterine segment (on the model's 60-degree plates), the
-vaginal fornices and the upper vagina. Every surface is a mesh of the scene model (added
+cervix effaces. Around it: the lower uterine segment (clear of the model's 60-degree
+plates), the vaginal fornices and the upper vagina. Every surface is a mesh of the scene model (added
 with MjSpec) whose vertices are rewritten and uploaded each frame: one upload per mesh
 instead of one Python call per triangle. Sizes and their reasons: docs/rendering.md.
 """
@@ -19,7 +19,6 @@ import mujoco
 import numpy as np
 
 from cervixmj import kinematics
-from cervixmj.drawing import add_capsule
 
 # Context sizes, as fractions of the cervix width R0 = l + s_init (docs/rendering.md).
 PORTIO_RADIUS = 0.85  # outer radius of the closed cervix at the external os
@@ -45,8 +44,10 @@ COLORS = {
     "section_uterus": (0.88, 0.64, 0.67, 1.0),
     "section_vagina": (0.99, 0.86, 0.82, 1.0),
     "covering": (0.86, 0.52, 0.52, 1.0),
+    "covering_rim": (0.25, 0.05, 0.08, 1.0),
 }
-OPENING_RGBA = np.array([0.25, 0.05, 0.08, 1.0], dtype=np.float32)  # the covering's rim
+OPENING_RGBA = np.array(COLORS["covering_rim"], dtype=np.float32)
+RIM_DEPTH_M = 0.0012  # the covering's dark rim: a band this deep under the opening's edge
 #: outside cameras see the mechanism through the anatomy
 SEE_THROUGH_ALPHA = {"cervix": 0.4, "canal": 0.55}
 PREFIX = "anatomy_"  # of the meshes', materials' and geoms' names
@@ -141,6 +142,7 @@ def profiles(sz: Sizes, th: np.ndarray) -> dict[str, np.ndarray]:
         "lip": lip,
         "portio": _lerp(exit_outer, base, N_PORTIO),
         "shoulder": _lerp(base, anchor, 3),  # under the uterine wall; closes the tube's top
+        "rim": _lerp(tip, tip - np.array([0.0, RIM_DEPTH_M]), 2),
         "uterus_inner": uterus,
         "uterus_outer": uterus_outer,
         "vagina_inner": vagina,
@@ -166,12 +168,15 @@ MESHES = {
     "uterus": (("uterus_inner", True), ("uterus_outer", False)),
     "vagina": (("vagina_inner", False), ("vagina_outer", True)),
 }
-#: without the anatomy: the thin covering through the arms alone
-COVERING = {"covering": (("funnel", False),)}
+#: without the anatomy: the thin covering through the arms alone, its opening's edge dark;
+#: both faces of each (MuJoCo culls a mesh's back faces), as it is seen from above and below
+COVERING = {"covering": (("funnel", False), ("funnel", True)),
+            "covering_rim": (("rim", False), ("rim", True))}
 #: the cutaway's section: the closed cervix wall (fanned) and two thin walls (strips)
 WALL_POLYGON = ("funnel", "canal", "lip", "portio")
 STRIPS = {"section_uterus": ("uterus_inner", "uterus_outer"),
           "section_vagina": ("vagina_inner", "vagina_outer")}
+SECTIONS = ("section_cervix", *STRIPS)
 #: meshes that do not move with the arms (drawn as compiled)
 STATIC = ("uterus", "section_uterus")
 
@@ -255,7 +260,7 @@ class Anatomy:
         wall (a convex polygon, fanned) and the thin walls (strips between their faces)."""
         toward = np.array([math.cos(self.facing), math.sin(self.facing), 0.0])
         out = {}
-        for name in ("section_cervix", *STRIPS):
+        for name in SECTIONS:
             if moving_only and name in STATIC:
                 continue
             verts, faces, base = [], [], 0
@@ -284,20 +289,9 @@ class Anatomy:
         th = theta_field(theta, np.array([azimuth]), self.first_azimuth)
         prof = profiles(self.sizes, th)
         c, s = math.cos(azimuth), math.sin(azimuth)
-        world = {name: np.array([pt[0] * c, pt[0] * s, pt[1]]) for name, pt in
-                 (("internal os", prof["canal"][0, 0]), ("external os", prof["canal"][0, -1]),
-                  ("outer wall", prof["portio"][0, -1]), ("vaginal wall", prof["vagina_outer"][0, -1]))}
-        return world
-
-    def add_rim(self, scene: mujoco.MjvScene, theta: Sequence[float]) -> None:
-        """The covering's opening as a dark rim of capsules (the mechanism view)."""
-        th = theta_field(theta, self.phi, self.first_azimuth)
-        r = kinematics.opening_radius(th, self.sizes.l, self.sizes.s0)
-        ring = np.stack([r * np.cos(self.phi), r * np.sin(self.phi),
-                         -kinematics.effacement(th, self.sizes.l)], axis=-1)
-        ends = np.roll(ring, -1, axis=0) if self.wrap else ring[1:]
-        for a, b in zip(ring, ends):
-            add_capsule(scene, a, b, 0.0006, OPENING_RGBA)
+        return {name: np.array([pt[0] * c, pt[0] * s, pt[1]]) for name, pt in
+                (("internal os", prof["canal"][0, 0]), ("external os", prof["canal"][0, -1]),
+                 ("vaginal wall", prof["vagina_outer"][0, -1]))}
 
     # -- the scene model ---------------------------------------------------------------------
     def attach(self, spec: mujoco.MjSpec, see_through: bool) -> None:
@@ -317,7 +311,8 @@ class Anatomy:
                                     material=PREFIX + name)
 
     def bind(self, m: mujoco.MjModel) -> None:
-        for name in self.surfaces(np.full(1, 0.6)):
+        """Find the meshes in the compiled scene."""
+        for name in (*self.meshes, *(SECTIONS if self.sectioned else ())):
             mid = m.mesh(PREFIX + name).id
             self._ids[name] = (mid, m.geom(PREFIX + name).id, int(m.mesh_vertadr[mid]),
                                int(m.mesh_normaladr[mid]))

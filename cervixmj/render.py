@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 from cervixmj import devices, variants
-from cervixmj.anatomy import Anatomy, theta_field
+from cervixmj.anatomy import OPENING_RGBA, Anatomy, theta_field
 from cervixmj.annotate import Annotator, Label, px_per_cm_at
 from cervixmj.drawing import add_capsule, add_triangle, hours_minutes
 from cervixmj.model import compile_spec
@@ -44,7 +44,6 @@ CAMERAS = ("sagittal", "oblique", "side", "below", "cutaway")
 #: the cameras whose near half of the tissue (and near arms) is left out
 CUTAWAYS = ("sagittal", "cutaway")
 TISSUE_RGBA = np.array([0.86, 0.52, 0.52, 1.0], dtype=np.float32)
-OPENING_RGBA = np.array([0.25, 0.05, 0.08, 1.0], dtype=np.float32)
 N_AZIMUTH, N_ALONG = 32, 4  # add_tissue's resolution (the viewer's covering)
 BLOCK = 4  # frames a worker takes at a time
 #: fewer frames than this per process and another process costs more than it saves: a
@@ -139,10 +138,6 @@ def _backdrop(height: int, width: int) -> np.ndarray:
     return np.broadcast_to(((1 - w) * top + w * bottom).astype(np.uint8), (height, width, 3))
 
 
-def _body(m: mujoco.MjModel, name: str) -> int:
-    return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
-
-
 class FrameRenderer:
     """One process's renderer of a run: the scene model, its OpenGL context, the anatomy
     and the 2-D layers. ``render(t)`` is a function of ``t`` alone."""
@@ -186,8 +181,7 @@ class FrameRenderer:
         self.opt.sitegroup[:] = 0
         self.r1 = [m.jnt_qposadr[m.joint("R1" + s).id] for s in variant.arm_suffixes]
         self.cam = m.camera(camera_name).id
-        self.balloon = _body(m, "balloon")
-        self.end_s = run.summary["end_time_h"] * 3600.0
+        self.balloon = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "balloon")  # if any
         self.annotator = Annotator(run, size, extras.gauge, extras.inset)
         self.backdrop = _backdrop(height, width)
         self.size = size
@@ -201,8 +195,6 @@ class FrameRenderer:
         self.renderer._gl_context.make_current()  # the uploads go to this renderer's context
         self.anatomy.update(m, d, self.renderer._mjr_context, theta)
         self.renderer.update_scene(d, self.camera_name, self.opt)
-        if not self.extras.anatomy:
-            self.anatomy.add_rim(self.renderer.scene, theta)
         self.device.draw(self.renderer.scene, m, d, self.run.params)
         image = self.renderer.render()
         background = (image[..., 0] | image[..., 1] | image[..., 2]) == 0
@@ -231,17 +223,14 @@ class FrameRenderer:
         text_x = px[2, 0] + self.annotator.unit
         labels = [Label("Internal os", tuple(px[0]), (text_x, px[0, 1] - self.annotator.line)),
                   Label("External os", tuple(px[1]), (text_x, px[1, 1] + self.annotator.line))]
-        if self.balloon >= 0:
-            centre = self.d.xpos[self.balloon]
-            radius = max(self.m.geom_rbound[self.m.geom_bodyid == self.balloon], default=0.0)
-            (bx, by), = self.project(centre)[0]
-            reach = px_per_cm_at(self.project(centre)[1][0], self.m.cam_fovy[self.cam],
-                                 self.size[1]) * 100.0 * radius
-            text = "Balloon"
-            labels.append(Label(text, (bx - 0.6 * reach, by),
+        fovy = self.m.cam_fovy[self.cam]
+        if self.balloon >= 0:  # pointed at from its left, past its radius
+            radius = self.m.geom_rbound[self.m.geom_bodyid == self.balloon].max(initial=0.0)
+            ((bx, by),), (b_depth,) = self.project(self.d.xpos[self.balloon])
+            reach = px_per_cm_at(b_depth, fovy, self.size[1]) * 100.0 * radius
+            labels.append(Label("Balloon", (bx - 0.6 * reach, by),
                                 (bx - reach - 5 * self.annotator.unit, by)))
-        scale = px_per_cm_at(depth[0], self.m.cam_fovy[self.cam], self.size[1])
-        return labels, scale
+        return labels, px_per_cm_at(depth[0], fovy, self.size[1])
 
     def close(self) -> None:
         self.renderer.close()
