@@ -21,7 +21,16 @@ demo: $(STAMP)
 	$(BIN)/cervixmj balloons --out results/balloons
 	$(BIN)/cervixmj render --model full --camera cutaway --size 1280x720 --out results/full_cutaway.mp4
 
-test: $(STAMP)
+# The live viewer's browser test (tests/test_viewer.py) needs Debian's Chromium: installed
+# here as root, else named (without it that one test is skipped, and says so).
+CHROMIUM ?= /usr/bin/chromium
+$(CHROMIUM):
+	@if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium \
+		|| echo "could not install chromium: the viewer's browser test will be skipped"; \
+	else echo "the viewer's browser test needs Chromium: sudo apt-get install chromium"; fi
+
+test: $(STAMP) | $(CHROMIUM)
 	$(BIN)/python -m pytest -q -n 2
 
 lint: $(STAMP)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Generator, Sequence
 
 import mujoco
 import numpy as np
@@ -80,6 +80,23 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
     ``on_time(t_s)`` is called every 500 steps with the first induction's time;
     ``on_finished(k)`` each time an induction ends, with how many have.
     """
+    steps = stepwise(params, scenario, model, engine_type, nthread=nthread, on_time=on_time,
+                     on_finished=on_finished)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as end:
+            return end.value
+
+
+def stepwise(params: Sequence[Params], scenario: str, model: str, engine_type=Batched, *,
+             nthread: int = 0, on_time: Callable[[float], None] | None = None,
+             on_finished: Callable[[int], None] | None = None
+             ) -> Generator[np.ndarray, None, list[Trajectory | Exception]]:
+    """:func:`run` a step at a time, for a caller that paces it (the live viewer): yields
+    after every step that step's log rows (nsim x ``Layout.width``; a view, copy what is
+    kept) and returns what :func:`run` returns. Until it ends or is closed, MuJoCo's
+    warnings go to its runs."""
     variant = variants.get(model)
     results: list[Trajectory | Exception | None] = [None] * len(params)
     built: list[tuple[int, mujoco.MjModel]] = []
@@ -102,8 +119,8 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
         mujoco.set_mju_user_warning(messages.append)
         try:
             idx = [i for i, _ in built]
-            done = _run_built(variant, [params[i] for i in idx], [m for _, m in built], scenario,
-                              engine_type, nthread, on_time, report, messages)
+            done = yield from _run_built(variant, [params[i] for i in idx], [m for _, m in built],
+                                         scenario, engine_type, nthread, on_time, report, messages)
         finally:
             mujoco.set_mju_user_warning(previous)
         for i, result in zip(idx, done):
@@ -115,8 +132,9 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
 
 def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: list[mujoco.MjModel],
                scenario: str, engine_type, nthread: int, on_time: Callable[[float], None] | None,
-               on_finished: Callable[[int], None], messages: list[str]) -> list[Trajectory | Exception]:
-    """The loop itself, over inductions whose models are built."""
+               on_finished: Callable[[int], None], messages: list[str]
+               ) -> Generator[np.ndarray, None, list[Trajectory | Exception]]:
+    """The loop itself, over inductions whose models are built; yields each step's rows."""
     layout = Layout(variant, params[0], compiled[0])
     engine = engine_type(compiled) if engine_type is Single else engine_type(compiled, nthread)
     nsim, blocks, binding = len(params), layout.blocks, layout.binding
@@ -249,6 +267,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
             fewer = np.maximum(engine.substeps // 2, 1)
             enough = ~binding.refine(rows[:, n - 1, b_dev], rows[:, n, b_dev], fewer)
             engine.substeps[:] = np.where(enough, fewer, engine.substeps)
+        yield rows[:, n]
     return results  # type: ignore[return-value]
 
 
