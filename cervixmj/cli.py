@@ -1,5 +1,5 @@
 """Command line: ``cervixmj simulate | reproduce | balloons | render | record | sweep |
-sensitivity | params``.
+sensitivity | view | params``.
 
 Bad input (parameters, files, names) ends with one line on stderr and exit code 2, before
 anything is written.
@@ -13,13 +13,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tqdm import tqdm
-
 from cervixmj import params as params_mod
 from cervixmj import variants
 from cervixmj.control import SCENARIOS
 from cervixmj.parameter import one_line
 from cervixmj.params import ParameterError
+from cervixmj.progress import Progress
 
 
 def _add_param_args(p: argparse.ArgumentParser) -> None:
@@ -81,8 +80,18 @@ def _parser() -> argparse.ArgumentParser:
     ren.add_argument("--seconds", type=float, default=30.0, help="video length (default 30)")
     ren.add_argument("--fps", type=int, default=30)
     ren.add_argument("--size", default="1280x720", metavar="WxH")
-    ren.add_argument("--camera", choices=("oblique", "side", "below", "cutaway"), default="oblique",
-                     help="a named camera of models/scene_*.xml")
+    ren.add_argument("--camera", choices=("sagittal", "oblique", "side", "below", "cutaway"),
+                     default="sagittal", help="a named camera of models/scene_*.xml; sagittal "
+                     "and cutaway cut the near half away (docs/rendering.md)")
+    for extra, what in (("anatomy", ("the cervix as tissue, the uterine segment, fornices and "
+                                     "vagina (off: the arms under a thin covering)")),
+                        ("labels", "the os and balloon labels and the scale bar"),
+                        ("gauge", "the 1-10 cm dilation gauge"),
+                        ("inset", "the inset cervicograph")):
+        ren.add_argument(f"--no-{extra}", dest=extra, action="store_false", help=f"leave out {what}")
+    ren.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+                     help="render in N processes (default: the number of cores); the frames "
+                     "are the same bit for bit")
     fmt = ren.add_mutually_exclusive_group()
     fmt.add_argument("--gif", action="store_true", help="write an animated GIF instead of MP4")
     fmt.add_argument("--frames", action="store_true", help="write numbered PNG frames into --out")
@@ -108,13 +117,75 @@ def _parser() -> argparse.ArgumentParser:
                          "K1(t)) again from the quarter model")
     tis.add_argument("--out", required=True, metavar="FILE.csv")
 
+    vw = sub.add_parser("view", help="live viewer in the browser (MuJoCo Studio): the induction "
+                        "is simulated as it plays; --run plays a saved one")
+    vw.add_argument("--model", choices=tuple(variants.REGISTRY), default="full")
+    vw.add_argument("--scenario", choices=SCENARIOS, default="pin")
+    vw.add_argument("--run", metavar="DIR", help="play a saved run (simulate --out DIR), no "
+                    "simulation; --model, --scenario and parameters come from it")
+    vw.add_argument("--compression", type=float, default=0.25, metavar="H_PER_S",
+                    help="simulated hours per wall second (default 0.25; the viewer has a slider)")
+    vw.add_argument("--port", type=int, metavar="N", help="default: the first free port from 8080")
+    vw.add_argument("--host", default="127.0.0.1", help="127.0.0.1 (default: this machine only) "
+                    "or 0.0.0.0 (every interface, unauthenticated: a warning is printed)")
+    vw.add_argument("--native", action="store_true", help="a desktop window instead of the browser")
+    _add_param_args(vw)
+
+    ph = sub.add_parser("phantom", help="an induction compressed into seconds with the true "
+                        "inertia, for an electro-mechanical phantom: motor commands and sizing")
+    ph.add_argument("--model", choices=tuple(variants.REGISTRY), default="quarter")
+    ph.add_argument("--scenario", choices=SCENARIOS, default="pin")
+    ph.add_argument("--duration-s", type=float, default=45.0, metavar="D",
+                    help="play the clinical run's window in D seconds (default 45); with "
+                    "--find-fastest, the longest D the search tries")
+    ph.add_argument("--find-fastest", action="store_true", help="search the shortest D within "
+                    "2 %% of the clinical run; write its run and the departure curve")
+    ph.add_argument("--control-rate-hz", type=float, default=1000.0, metavar="HZ",
+                    help="rate of motor_commands.csv and of the encoder sizing (default 1000)")
+    ph.add_argument("--out", required=True, metavar="DIR")
+    ph.add_argument("--realtime", action="store_true", help="pace the accelerated run to the wall "
+                    "clock; report the real-time factor and step-latency percentiles")
+    ph.add_argument("--realtime-speed", type=float, default=1.0, metavar="X",
+                    help="with --realtime: simulated seconds per wall second (default 1)")
+    ph.add_argument("--rerun-live", nargs="?", const="rerun+http://127.0.0.1:9876/proxy",
+                    metavar="URL", help="with --realtime: stream to a running rerun viewer "
+                    "(default rerun+http://127.0.0.1:9876/proxy)")
+    _add_param_args(ph)
+
+    for name, what in (("bench", "the phantom's virtual bench: its hardware model in lockstep with a "
+                         "controller over the line protocol (docs/phantom-bench.md)"),
+                       ("hil", "the phantom's controller driving a bench over the line protocol")):
+        hw = sub.add_parser(name, help=what)
+        where = hw.add_mutually_exclusive_group(required=True)
+        where.add_argument("--tcp", type=int, metavar="PORT", help="TCP on 127.0.0.1:PORT "
+                           "(bench: 0 picks a free port, printed on the first line)")
+        where.add_argument("--serial", metavar="DEV", help="a serial device or a pyserial URL")
+        hw.add_argument("--duration-s", type=float, default=45.0, metavar="D",
+                        help="the accelerated induction played (cervixmj phantom; default 45)")
+        hw.add_argument("--timeout-s", type=float, default=2.0, metavar="S",
+                        help="silence after which a side stops, motors at zero torque (default 2)")
+        _add_param_args(hw)
+    bench = sub.choices["bench"]
+    bench.add_argument("--out", metavar="DIR", help="write the bench's trajectory.csv, summary.json")
+    bench.add_argument("--state-every", type=int, default=1, metavar="N",
+                       help="send a state every N 1 kHz cycles (default 1); the drives' PD runs every cycle")
+    bench.add_argument("--encoder-counts", type=int, default=4096, metavar="N",
+                       help="encoder counts per motor revolution (default 4096)")
+    bench.add_argument("--wait-s", type=float, default=60.0, metavar="S",
+                       help="how long to wait for the controller's hello (default 60)")
+    bench.add_argument("--log-every", type=int, default=10, metavar="N",
+                       help="keep one cycle in N in trajectory.csv (default 10)")
+    hil = sub.choices["hil"]
+    hil.add_argument("--scenario", choices=SCENARIOS, default="pin")
+    hil.add_argument("--control-rate-hz", type=float, default=1000.0, metavar="HZ",
+                     help="the bench's state rate: 1000 / its --state-every (default 1000)")
+
     sub.add_parser("params", help="list every parameter: default, unit, allowed range, owner")
     return ap
 
 
-def _progress_hours(total_h: float, label: str) -> tqdm:
-    return tqdm(total=round(total_h, 3), unit="h sim", desc=label, leave=False,
-                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} h simulated")
+def _progress_hours(total_h: float, label: str) -> Progress:
+    return Progress(label, total_h, "h simulated", decimals=2)
 
 
 def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
@@ -129,10 +200,8 @@ def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
         print(f"ok: parameters valid, the {args.model} model builds, {args.out} is writable")
         return
     with _progress_hours(p.max_time_h, f"{args.model}/{args.scenario}") as bar:
-        def update(t_s: float) -> None:
-            bar.update(round(t_s / 3600.0 - bar.n, 3))
-
-        traj = simulate(p, args.scenario, args.model, progress=update)
+        traj = simulate(p, args.scenario, args.model, progress=lambda t: bar.update_to(t / 3600.0))
+        bar.update_to(traj.summary["end_time_h"])
     out = write_run(traj, args.out)
     if args.rrd is not None:
         from cervixmj.recording import record
@@ -168,14 +237,14 @@ def _reproduce(args: argparse.Namespace, p: params_mod.Params) -> None:
     for scenario in scenarios:
         check_run_dir(out / scenario)
         check_run_dir(out / f"{scenario}_reference")
-    with tqdm(total=len(SCENARIOS), desc="scenarios", unit="scenario", leave=False) as bar:
+    with Progress("scenarios", len(SCENARIOS), "scenarios") as bar:
         def step(scenario: str) -> None:
-            bar.set_postfix_str(scenario)
-            if bar.n < bar.total and scenario != SCENARIOS[0]:
-                bar.update()
+            if scenario != SCENARIOS[0]:
+                bar.advance()
+            bar.note(scenario)
 
         md, _ = reproduce(p, args.out, progress=step)
-        bar.update(bar.total - bar.n)
+        bar.update_to(len(SCENARIOS))
     print(f"Quarter model vs Smith 2013 (MuJoCo timestep {p.timestep_s:g} s)\n")
     print(md)
     print(f"figures, tables and runs in {Path(args.out)}/")
@@ -189,26 +258,26 @@ def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
     geometries, traction_kg, tissue_laws = balloons.plan(raw_config)
     raw_config = {k: v for k, v in raw_config.items() if k != "balloons"}
     p = params_mod.load(raw_config, args.assign, model="full")
-    with tqdm(total=len(geometries) * len(traction_kg) * len(tissue_laws), desc="balloons",
-              unit="run", leave=False) as bar:
+    runs = len(geometries) * len(traction_kg) * len(tissue_laws)
+    with Progress("balloons", runs, "runs") as bar:
         started = [False]
 
         def step(name: str) -> None:
             if started[0]:
-                bar.update()
+                bar.advance()
             started[0] = True
-            bar.set_postfix_str(name)
+            bar.note(name)
 
         md = balloons.run_all(p, geometries, traction_kg, args.out, args.scenario, tissue_laws,
                               progress=step)
-        bar.update(bar.total - bar.n)
+        bar.update_to(runs)
     print(f"Full cervix, balloon geometries and tractions (scenario {args.scenario})\n")
     print(md)
     print(f"table, plot and runs in {Path(args.out)}/")
 
 
 def _video_options(args: argparse.Namespace) -> tuple[int, int]:
-    """Check --size/--seconds/--fps before anything runs; (width, height)."""
+    """Check --size/--seconds/--fps/--workers before anything runs; (width, height)."""
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
@@ -219,6 +288,8 @@ def _video_options(args: argparse.Namespace) -> tuple[int, int]:
         raise ParameterError(f"--seconds {args.seconds:g}: must be in (0, 600]")
     if not (1 <= args.fps <= 120):
         raise ParameterError(f"--fps {args.fps}: must be in [1, 120]")
+    if not (1 <= args.workers <= 64):
+        raise ParameterError(f"--workers {args.workers}: must be in [1, 64]")
     return width, height
 
 
@@ -233,6 +304,7 @@ def _render(args: argparse.Namespace) -> None:
         check_out_dir(args.out, "--out (--frames)")
     else:
         check_out_file(args.out, (f".{fmt}",))
+    traj = p = None
     if args.run:
         from cervixmj.outputs import load_run
 
@@ -243,12 +315,18 @@ def _render(args: argparse.Namespace) -> None:
             raise ParameterError(f"--run {args.run!r}: no joint_positions.csv (a reference run?)")
     else:
         p = _model_params(args, args.model)
-        with _progress_hours(p.max_time_h, f"simulate {args.model}") as bar:
-            traj = simulate(p, args.scenario, args.model,
-                            progress=lambda t: bar.update(round(t / 3600.0 - bar.n, 3)))
-    with _CountBar(desc="render", unit="frame", leave=False) as bar:
-        frames = render.render_frames(traj, seconds=args.seconds, fps=args.fps, size=size,
-                                      camera_name=args.camera, progress=bar)
+    # The worker processes start now, and import while the run is simulated.
+    with render.start_workers(render.frame_count(args.seconds, args.fps), args.workers) as workers:
+        if traj is None:
+            with _progress_hours(p.max_time_h, f"simulate {args.model}") as bar:
+                traj = simulate(p, args.scenario, args.model,
+                                progress=lambda t: bar.update_to(t / 3600.0))
+                bar.update_to(traj.summary["end_time_h"])
+        with Progress("render", None, "frames") as bar:
+            extras = render.Extras(args.anatomy, args.labels, args.gauge, args.inset)
+            frames = render.render_frames(traj, seconds=args.seconds, fps=args.fps, size=size,
+                                          camera_name=args.camera, progress=bar, extras=extras,
+                                          workers=workers)
     out = render.write(frames, args.out, fmt, args.fps)
     print(f"{len(frames)} frames {size[0]}x{size[1]} ({args.camera}) of a "
           f"{traj.summary['end_time_h']:.2f} h induction -> {out}")
@@ -270,14 +348,6 @@ def _model_params(args: argparse.Namespace, model: str) -> params_mod.Params:
     p = params_mod.load(args.config, args.assign, model=model)
     variants.get(model).check(p)
     return p
-
-
-class _CountBar(tqdm):
-    """A progress bar driven by ``(done, total)`` callbacks, as sweeps and renders report."""
-
-    def __call__(self, done: int, total: int) -> None:
-        self.total = total
-        self.update(done - self.n)
 
 
 def _cluster_kwargs(args: argparse.Namespace) -> dict:
@@ -307,7 +377,7 @@ def _sweep(args: argparse.Namespace) -> None:
         for line in bad[1][:10]:
             print(f"  {line}")
         return
-    with _CountBar(desc="sweep", unit="induction", leave=False, smoothing=0.1) as bar:
+    with Progress("sweep", None, "inductions") as bar:
         table = sweep.run(cfg, args.out, progress=bar, **kwargs)
     ok = sum(s == "ok" for s in table.column("status").to_pylist())
     print(f"{table.num_rows} inductions ({ok} ok, {table.num_rows - ok} failed) -> "
@@ -321,7 +391,7 @@ def _sensitivity(args: argparse.Namespace) -> None:
     cfg = params_mod.read_toml(args.config)
     kwargs = _cluster_kwargs(args)
     check_out_dir(args.out)
-    with _CountBar(desc="sensitivity", unit="induction", leave=False, smoothing=0.1) as bar:
+    with Progress("sensitivity", None, "inductions") as bar:
         md = sensitivity.run(cfg, args.out, progress=bar, **kwargs)
     print(md)
     print(f"indices, bar chart and the underlying sweep in {Path(args.out)}/")
@@ -342,6 +412,35 @@ def _tissue(args: argparse.Namespace) -> None:
     print(f"paper's tissue (quarter model, pin, defaults, every step) -> {paper_tissue.write(out)}")
 
 
+def _view(args: argparse.Namespace) -> None:
+    from cervixmj.viewer.launch import command
+
+    command(args)
+
+
+def _phantom(args: argparse.Namespace) -> None:
+    """The clinical parameters of --config/--set, accelerated by cervixmj/phantom/command.py
+    (its ``simulator`` argument is the hook for a paced, real-time run)."""
+    from cervixmj.phantom import command
+
+    p = _model_params(args, args.model)
+    if not args.realtime:
+        if args.rerun_live is not None:
+            raise ParameterError("--rerun-live streams a paced run: add --realtime")
+        return command.run(args, p)
+    from cervixmj.phantom import realtime
+
+    if args.find_fastest:
+        raise ParameterError("--realtime plays one run: drop --find-fastest")
+    command.run(args, p, simulator=realtime.simulator(args.realtime_speed, args.rerun_live))
+
+
+def _bench(args: argparse.Namespace) -> None:
+    from cervixmj.phantom import bench
+
+    (bench.bench_command if args.command == "bench" else bench.hil_command)(args)
+
+
 def _balloons_command(args: argparse.Namespace) -> None:
     _balloons(args, params_mod.read_toml(args.config) if args.config else {})
 
@@ -357,7 +456,8 @@ def _reproduce_command(args: argparse.Namespace) -> None:
 COMMANDS = {"simulate": _simulate_command, "reproduce": _reproduce_command,
             "balloons": _balloons_command, "render": _render, "record": _record,
             "sweep": _sweep, "sensitivity": _sensitivity, "tissue": _tissue,
-            "params": lambda args: _params()}
+            "params": lambda args: _params(), "view": _view, "phantom": _phantom,
+            "bench": _bench, "hil": _bench}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

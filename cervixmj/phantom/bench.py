@@ -328,16 +328,17 @@ class PredictiveController(PhantomController):
     def __init__(self, params: Params, scenario: str = "pin", model: str = "full",
                  control_rate_hz: float = CONTROL_RATE_HZ):
         super().__init__(params, scenario, model, control_rate_hz)
-        if params.device != "tip":
-            raise ParameterError(f"parameter device = {params.device!r}: the bench's controller "
-                                 "predicts the 'tip' load (the bench measures no balloon)")
         variant = variants.get(model)
         self._model = variant.build(params.replace(timestep_s=self.period_s))
+        binding = devices.get(params.device).bind(self._model, variant)
+        if binding.state_names:  # a balloon: a body of its own, which the bench does not measure
+            raise ParameterError(f"parameter device = {params.device!r}: the bench's controller "
+                                 "predicts only a load without a state of its own ('tip'); the "
+                                 "bench measures no balloon")
         self._data = mujoco.MjData(self._model)
         arms = variant.arms(self._model)
         self._q = np.array([[a.r1, a.p1, a.p2, a.r2] for a in arms]).T  # qpos = dof addresses
         self._springs = np.array([[a.jnt_r1, a.jnt_p1] for a in arms])
-        binding = devices.get(params.device).bind(self._model, variant)
         self._load, self._share = binding.actuators, binding.share
         self._saved = np.empty(mujoco.mj_stateSize(self._model, _STATE))
         self._velocity = np.zeros(self._model.nv)
