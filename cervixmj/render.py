@@ -25,6 +25,7 @@ import multiprocessing
 import os
 import signal
 import tempfile
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
@@ -317,14 +318,16 @@ class Workers:
         self.n, self.first = n, 1 if parent_renders else 0
         self.claimed = ctx.Value("l", 0)  # the next unclaimed frame; its lock guards `taken`
         self.done, self.taken = ctx.Array("l", n), ctx.Array("l", n)  # frames, blocks per process
+        self.mapped = ctx.Array("b", n)  # whether each worker has mapped the frames file
         self.errors = ctx.Queue()
         self.tasks = [ctx.SimpleQueue() for _ in range(self.first, n)]
-        self.procs = [ctx.Process(target=_worker, daemon=True,
-                                  args=(q, self.claimed, self.done, self.taken, k, self.errors))
+        self.procs = [ctx.Process(target=_worker, daemon=True, args=(
+                          q, self.claimed, self.done, self.taken, self.mapped, k, self.errors))
                       for k, q in zip(range(self.first, n), self.tasks)]
         self.used = False
-        for proc in self.procs:
-            proc.start()
+        with _ctrl_c_ignored():  # inherited: on Ctrl-C this process ends them, quietly
+            for proc in self.procs:
+                proc.start()
 
     def render(self, job: _Job, progress: Callable[[int, int], None] | None) -> np.ndarray:
         if self.used:
@@ -334,6 +337,13 @@ class Workers:
         n = len(job.times)
 
         def tick() -> None:
+            nonlocal path
+            # Unlinked once every worker has it mapped (or is gone), so that even a kill of
+            # this process leaves no file behind after the first seconds.
+            if path and all(self.mapped[k] or not proc.is_alive()
+                            for k, proc in enumerate(self.procs, self.first)):
+                os.unlink(path)
+                path = ""
             if progress is not None:
                 progress(sum(self.done[:]), n)
 
@@ -356,7 +366,8 @@ class Workers:
                 raise RenderError(f"render worker failed: {message}")
         finally:
             self.close()
-            os.unlink(path)  # the mapping stays until the array is gone
+            if path:
+                os.unlink(path)  # the mapping stays until the array is gone
         return frames
 
     def close(self) -> None:
@@ -370,6 +381,19 @@ class Workers:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@contextlib.contextmanager
+def _ctrl_c_ignored() -> Iterator[None]:
+    """SIGINT ignored meanwhile (in the main thread; elsewhere it is not ours to change)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _frames_file(job: _Job) -> tuple[str, np.memmap]:
@@ -402,16 +426,15 @@ def _take_blocks(job: _Job, frames: np.ndarray, claimed, done, taken, me: int,
                     tick()
 
 
-def _worker(tasks, claimed, done, taken, me: int, errors) -> None:
+def _worker(tasks, claimed, done, taken, mapped, me: int, errors) -> None:
     """A worker process: waits for its video, then renders blocks of it with its own OpenGL
     context into the shared frames file."""
     try:
         job, path = tasks.get()
         frames = np.memmap(path, dtype=np.uint8, mode="r+", shape=job.shape)
+        mapped[me] = 1
         _take_blocks(job, frames, claimed, done, taken, me)
         frames.flush()
-    except KeyboardInterrupt:
-        pass  # the parent was interrupted too, and says so
     except Exception as exc:  # noqa: BLE001 (reported by the parent in one line)
         errors.put(f"{type(exc).__name__}: {exc}")
         raise SystemExit(1) from None
