@@ -1,5 +1,5 @@
 """Command line: ``cervixmj simulate | reproduce | balloons | render | record | sweep |
-sensitivity | view | params``.
+sensitivity | tissue | view | phantom | bench | hil | params``.
 
 Bad input (parameters, files, names) ends with one line on stderr and exit code 2, before
 anything is written.

@@ -12,6 +12,7 @@ is where rerun's usage analytics live); the file appears under its name only onc
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 from pathlib import Path
@@ -62,10 +63,19 @@ def blueprint(run: Trajectory) -> rrb.Blueprint:
             rrb.Grid(*plots),
             column_shares=[3, 2],
         ),
-        # Open on the whole induction: the time cursor at its end, ready to scrub back.
-        rrb.TimePanel(timeline=TIMELINE, play_state="following", state="collapsed"),
+        rrb.TimePanel(**_time_panel()),
         collapse_panels=True,
     )
+
+
+def _time_panel() -> dict:
+    """Open on the whole induction: the time cursor at its end, ready to scrub back, where
+    this rerun-sdk can say so (``play_state`` left TimePanel in 0.46; there the viewer opens
+    at the start)."""
+    panel = {"timeline": TIMELINE, "state": "collapsed"}
+    if "play_state" in inspect.signature(rrb.TimePanel.__init__).parameters:
+        panel["play_state"] = "following"
+    return panel
 
 
 def _quat_z_to(direction: np.ndarray) -> np.ndarray:

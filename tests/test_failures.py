@@ -184,7 +184,9 @@ def test_malformed_config_files_and_values_exit_2(tmp_path, capsys):
 def test_mujoco_warnings_go_to_the_run_not_the_working_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(RuntimeError, match="MuJoCo: Nan, Inf or huge value"):
-        simulate(defaults("quarter").replace(pin_damping=1e-9, max_time_h=0.5), "slide")
+        # (MuJoCo 4.1: with the default armature the loop-closure check stops the run first)
+        simulate(defaults("quarter").replace(pin_damping=1e-9, armature_time_s=1e-6,
+                                             max_time_h=0.5), "slide")
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
 
 

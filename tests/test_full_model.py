@@ -278,6 +278,8 @@ def test_per_arm_contact_forces_add_up_and_follow_the_pull(full_default):
     arms = np.array([cols[f"contact_force_N_arm{k}"] for k in ARMS])
     sel = mid(full_default)
     np.testing.assert_allclose(arms.sum(axis=0)[sel], cols["contact_force_N"][sel], rtol=1e-6, atol=1e-9)
-    np.testing.assert_allclose(arms[:, sel], arms[0, sel][None].repeat(4, axis=0), rtol=1e-6)
+    # Alike to the contact solver's convergence: 2.1e-6 relative at most with MuJoCo 4.1.0
+    # (1e-6 held with the MuJoCo of earlier CI runs), so a 1e-5 bound on a symmetry, not physics.
+    np.testing.assert_allclose(arms[:, sel], arms[0, sel][None].repeat(4, axis=0), rtol=1e-5)
     s = full_default.summary
     assert s["peak_arm_contact_force_N"] == max(s[f"peak_contact_force_N_arm{k}"] for k in ARMS)

@@ -123,14 +123,21 @@ def test_a_sweep_varies_the_tissue_law(tmp_path):
 
 
 def test_the_shipped_paper_tissue_is_the_quarter_models_pin_run(tmp_path):
-    """cervixmj/data/paper_tissue.csv is what `cervixmj tissue` writes from the model now."""
+    """cervixmj/data/paper_tissue.csv is what `cervixmj tissue` writes from the model now:
+    the same header and times, and K to rounding (MuJoCo 4.1.0 against the 4.0 that wrote the
+    file: 6e-14 N m/rad at most; bit for bit within one MuJoCo)."""
     from cervixmj.cli import main
     from cervixmj.laws import paper_tissue
 
     assert main(["tissue", "--out", str(tmp_path / "t.csv")]) == 0
     fresh = (tmp_path / "t.csv").read_text()
-    assert fresh == paper_tissue.PAPER_TISSUE_CSV.read_text()
+    shipped = paper_tissue.PAPER_TISSUE_CSV.read_text()
+    assert fresh.splitlines()[0] == shipped.splitlines()[0]
     rows = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(rows[:, 0], np.loadtxt(paper_tissue.PAPER_TISSUE_CSV, delimiter=",",
+                                                         skiprows=1)[:, 0])
+    np.testing.assert_allclose(rows, np.loadtxt(paper_tissue.PAPER_TISSUE_CSV, delimiter=",",
+                                                skiprows=1), rtol=1e-9, atol=1e-12)
     k1 = rows[:, 1]
     peak = int(np.argmax(k1))
     assert 0 < peak < len(k1) - 1 and (np.diff(k1[peak:]) <= 1e-12).all()  # after its peak it only softens
