@@ -306,13 +306,9 @@ def _render(args: argparse.Namespace) -> None:
         check_out_file(args.out, (f".{fmt}",))
     traj = p = None
     if args.run:
-        from cervixmj.outputs import load_run
+        from cervixmj.outputs import load_run_with_motion
 
-        if args.config or args.assign:
-            raise ParameterError("--run renders a saved run as it was: drop --config/--set")
-        traj = load_run(args.run)
-        if traj.qpos is None:
-            raise ParameterError(f"--run {args.run!r}: no joint_positions.csv (a reference run?)")
+        traj = load_run_with_motion(args.run, "renders", bool(args.config or args.assign))
     else:
         p = _model_params(args, args.model)
     # The worker processes start now, and import while the run is simulated.
@@ -333,13 +329,11 @@ def _render(args: argparse.Namespace) -> None:
 
 
 def _record(args: argparse.Namespace) -> None:
-    from cervixmj.outputs import check_out_file, load_run
+    from cervixmj.outputs import check_out_file, load_run_with_motion
     from cervixmj.recording import record
 
     check_out_file(args.out, (".rrd",))
-    traj = load_run(args.run)
-    if traj.qpos is None:
-        raise ParameterError(f"--run {args.run!r}: no joint_positions.csv (a reference run?)")
+    traj = load_run_with_motion(args.run, "records")
     print(f"recording -> {record(traj, args.out)} (open with: rerun {args.out})")
 
 

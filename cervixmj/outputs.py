@@ -195,6 +195,18 @@ def write_run(traj: Trajectory, out_dir: str | Path) -> Path:
     return out
 
 
+def load_run_with_motion(folder: str, verb: str, overridden: bool = False) -> Trajectory:
+    """A saved run for ``--run`` of a command that shows it moving (render, record, view):
+    refused if ``--config``/``--set`` were given too (``overridden``) or if it holds no joint
+    positions (a reference run)."""
+    if overridden:
+        raise ParameterError(f"--run {verb} a saved run as it was: drop --config/--set")
+    run = load_run(folder)
+    if run.qpos is None:
+        raise ParameterError(f"--run {folder!r}: no joint_positions.csv (a reference run?)")
+    return run
+
+
 def load_run(folder: str | Path) -> Trajectory:
     """The Trajectory a run folder holds (``cervixmj simulate --out`` or :func:`write_run`):
     columns, summary, parameters and, where written, the joint positions."""

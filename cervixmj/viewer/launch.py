@@ -33,13 +33,9 @@ def command(args: argparse.Namespace) -> None:
         check_host(args.host)
     run = None
     if args.run:
-        from cervixmj.outputs import load_run
+        from cervixmj.outputs import load_run_with_motion
 
-        if args.config or args.assign:
-            raise ParameterError("--run plays a saved run as it was: drop --config/--set")
-        run = load_run(args.run)
-        if run.qpos is None:
-            raise ParameterError(f"--run {args.run!r}: no joint_positions.csv (a reference run?)")
+        run = load_run_with_motion(args.run, "plays", bool(args.config or args.assign))
         p, model, scenario = run.params, run.model, run.scenario
     else:
         model, scenario = args.model, args.scenario
