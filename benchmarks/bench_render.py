@@ -2,12 +2,13 @@
 in one process and split over worker processes (whose frames must be the same bit for bit).
 
     .venv/bin/python benchmarks/bench_render.py [--repeats 3] [--sizes 640x480,1280x720]
-        [--workers 1,2] [--camera sagittal] [--plain]
+        [--workers 1,2] [--camera sagittal] [--plain] [--antialias]
     .venv/bin/python benchmarks/bench_render.py --against REV [--rounds 2] ...
 
 The issue's case is a 30 s, 30 fps, 640x480 video of a full induction; 1280x720 is reported
 too. ``--plain`` renders what the video showed before the anatomy (the arms under a thin
-covering, no labels, gauge or inset); the default is what ``cervixmj render`` makes now.
+covering, no labels, gauge or inset); the default is what ``cervixmj render`` makes now;
+``--antialias`` adds its 4x multisampling.
 ``--against REV`` renders that git revision's default video (checked out in a temporary
 worktree, one process) and this tree's in turns, so that both see the same machine: on a
 shared machine absolute times drift, the ratios are the numbers to compare. Software
@@ -37,8 +38,8 @@ ROOT = Path(__file__).resolve().parent.parent
 CURRENT = hasattr(render, "Workers")  # False when run against an older tree
 
 
-def one_video(size: tuple[int, int], out: Path, camera: str, plain: bool, workers: int,
-              seconds: float) -> tuple[tuple[float, float, float], str]:
+def one_video(size: tuple[int, int], out: Path, camera: str, plain: bool, antialias: bool,
+              workers: int, seconds: float) -> tuple[tuple[float, float, float], str]:
     """(simulate, render, encode) seconds, and a digest of the frames."""
     p = defaults("full")
     t0 = time.perf_counter()
@@ -48,6 +49,7 @@ def one_video(size: tuple[int, int], out: Path, camera: str, plain: bool, worker
         frames = render.render_frames(traj, seconds=seconds, fps=30, size=size)
     else:
         off = dict(anatomy=False, labels=False, gauge=False, inset=False) if plain else {}
+        off = {**off, "antialias": True} if antialias else off
         with render.start_workers(render.frame_count(seconds, 30), workers) as pool:
             traj = simulate(p, "pin", "full")  # (as cervixmj render: the workers start first)
             t1 = time.perf_counter()
@@ -74,7 +76,7 @@ def measure(args: argparse.Namespace) -> dict[str, dict]:
                 runs, digests = [], set()
                 for _ in range(args.repeats):
                     times, digest = one_video(size, Path(tmp) / "v.mp4", args.camera, args.plain,
-                                              n, args.seconds)
+                                              args.antialias, n, args.seconds)
                     runs.append(times)
                     digests.add(digest)
                 med = [statistics.median(r[i] for r in runs) for i in range(3)]
@@ -100,6 +102,7 @@ def against(rev: str, args: argparse.Namespace) -> None:
     passed = ["--json", "--repeats", str(args.repeats), "--sizes", args.sizes, "--workers",
               args.workers, "--camera", args.camera, "--seconds", str(args.seconds)]
     passed += ["--plain"] if args.plain else []
+    ours = ["--antialias"] if args.antialias else []  # (older trees always multisampled)
     with tempfile.TemporaryDirectory() as tmp:
         tree = Path(tmp) / "rev"
         subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), rev],
@@ -110,7 +113,8 @@ def against(rev: str, args: argparse.Namespace) -> None:
             for _ in range(args.rounds):
                 for label, path in trees.items():
                     env = dict(os.environ, PYTHONPATH=str(path))
-                    proc = subprocess.run([sys.executable, __file__, *passed], env=env, cwd=path,
+                    own = ours if path == ROOT else []
+                    proc = subprocess.run([sys.executable, __file__, *passed, *own], env=env, cwd=path,
                                           check=True, capture_output=True, text=True)
                     got[label].append(json.loads(proc.stdout.strip().splitlines()[-1]))
         finally:
@@ -119,7 +123,7 @@ def against(rev: str, args: argparse.Namespace) -> None:
     print(f"{round(30 * args.seconds)} frames, simulate + render + encode, median over "
           f"{args.rounds} rounds x {args.repeats} runs, taken in turns; {rev}: its default "
           f"video in one process; this tree: camera {args.camera}, "
-          f"{'plain' if args.plain else 'all extras'}")
+          f"{'plain' if args.plain else 'all extras'}{', antialiased' if args.antialias else ''}")
     print(f"| case | {rev} [s] | this tree [s] | this tree / {rev} |")
     print("|---|---|---|---|")
 
@@ -141,6 +145,7 @@ def main() -> None:
     ap.add_argument("--workers", default=f"1,{os.cpu_count() or 1}")
     ap.add_argument("--camera", default="sagittal")
     ap.add_argument("--plain", action="store_true", help="the video as it was before the anatomy")
+    ap.add_argument("--antialias", action="store_true", help="with 4x multisampling")
     ap.add_argument("--against", metavar="REV", help="also render this git revision's video, in turns")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--seconds", type=float, default=30.0, help="video length at 30 fps (default 30)")
@@ -153,7 +158,8 @@ def main() -> None:
     if args.json:
         print(json.dumps(m))
         return
-    print(f"camera {args.camera}, {'plain' if args.plain else 'all extras'}; load average "
+    print(f"camera {args.camera}, {'plain' if args.plain else 'all extras'}"
+          f"{', antialiased' if args.antialias else ''}; load average "
           f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     print_cases(m, args.repeats, round(30 * args.seconds))
 

@@ -12,6 +12,7 @@ instead of one Python call per triangle. Sizes and their reasons: docs/rendering
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 
@@ -181,6 +182,7 @@ SECTIONS = ("section_cervix", *STRIPS)
 STATIC = ("uterus", "section_uterus")
 
 
+@functools.cache  # a mesh's topology never changes: every frame asks for the same faces
 def _grid_faces(n_phi: int, n_s: int, wrap: bool, flip: bool) -> np.ndarray:
     i = np.arange(n_phi if wrap else n_phi - 1)[:, None]
     k = np.arange(n_s - 1)[None, :]
@@ -247,9 +249,13 @@ class Anatomy:
         if self.wrap:
             d_phi = np.roll(pts, -1, axis=0) - np.roll(pts, 1, axis=0)
         else:
-            d_phi = np.gradient(pts, axis=0)
-        n = np.cross(d_phi, np.gradient(pts, axis=1))
-        length = np.linalg.norm(n, axis=-1, keepdims=True)
+            d_phi = _difference(pts, 0)
+        a, b = d_phi, _difference(pts, 1)
+        n = np.empty_like(pts)  # a x b, written out: np.cross costs more on small grids
+        n[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+        n[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+        n[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+        length = np.sqrt(np.einsum("...i,...i->...", n, n))[..., None]
         # where the profile has no length (a canal effaced away) any unit normal will do
         n = np.where(length > 1e-12, n / np.maximum(length, 1e-300), np.array([0.0, 0.0, 1.0]))
         return -n if flip else n
@@ -328,6 +334,16 @@ class Anatomy:
             m.mesh_vert[vadr:vadr + len(v)] = (v - d.geom_xpos[gid]) @ rot
             m.mesh_normal[nadr:nadr + len(n)] = n @ rot
             mujoco.mjr_uploadMesh(m, context, mid)
+
+
+def _difference(a: np.ndarray, axis: int) -> np.ndarray:
+    """Central differences along ``axis`` (one-sided at the ends), unscaled: only the
+    direction of the tangents they give is used."""
+    a = np.moveaxis(a, axis, 0)
+    d = np.empty_like(a)
+    d[1:-1] = a[2:] - a[:-2]
+    d[0], d[-1] = a[1] - a[0], a[-1] - a[-2]
+    return np.moveaxis(d, 0, axis)
 
 
 def _fan(n: int) -> np.ndarray:

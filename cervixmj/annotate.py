@@ -32,6 +32,43 @@ class Label:
     text_xy: tuple[float, float]
 
 
+class _Texts:
+    """Each string's coverage mask, rendered once and pasted in its colour: FreeType takes
+    about a millisecond a string here, and most of a frame's strings recur (the labels, the
+    scale, the clock between minutes)."""
+
+    LIMIT = 4096  # masks kept (a few kB each); a video needs a few thousand at most
+
+    def __init__(self) -> None:
+        self._masks: dict[tuple, tuple[Image.Image, int, int]] = {}
+
+    def mask(self, text: str, font: ImageFont.ImageFont, anchor: str
+             ) -> tuple[Image.Image, int, int]:
+        """The string's mask and its top-left corner relative to the anchor point."""
+        key = (text, id(font), anchor)
+        hit = self._masks.get(key)
+        if hit is None:
+            left, top, right, bottom = font.getbbox(text, anchor=anchor)
+            im = Image.new("L", (max(int(right - left), 1), max(int(bottom - top), 1)))
+            ImageDraw.Draw(im).text((-left, -top), text, font=font, fill=255, anchor=anchor)
+            if len(self._masks) >= self.LIMIT:
+                self._masks.clear()
+            hit = self._masks[key] = (im, int(left), int(top))
+        return hit
+
+    def draw(self, img: Image.Image, xy: tuple[float, float], text: str,
+             font: ImageFont.ImageFont, fill: tuple[int, ...], anchor: str = "la") -> None:
+        im, left, top = self.mask(text, font, anchor)
+        img.paste(fill[:3], (round(xy[0]) + left, round(xy[1]) + top), im)
+
+    def box(self, xy: tuple[float, float], text: str, font: ImageFont.ImageFont,
+            anchor: str = "la") -> tuple[int, int, int, int]:
+        """The pixels the string covers when drawn at ``xy``."""
+        im, left, top = self.mask(text, font, anchor)
+        x0, y0 = round(xy[0]) + left, round(xy[1]) + top
+        return x0, y0, x0 + im.width, y0 + im.height
+
+
 def _font(size: int) -> ImageFont.ImageFont:
     try:
         return ImageFont.load_default(size=size)
@@ -70,6 +107,7 @@ class Annotator:
                      y1 - self.pad - self.line)
         self.end_h = self.time_s[-1] / 3600.0 if self.time_s[-1] > 0 else 1.0
         self.layers = self._static_layers()
+        self.texts = _Texts()
 
     def _xy(self, t_h: np.ndarray, cm: np.ndarray) -> np.ndarray:
         left, top, right, bottom = self.plot
@@ -122,14 +160,14 @@ class Annotator:
             region[:] = (region * keep + colour + 127) // 255
         img = Image.fromarray(frame)
         draw = ImageDraw.Draw(img, "RGBA")
-        self._readout(draw, lines)
+        self._readout(img, draw, lines)
         for label in labels:
-            self._label(draw, label)
+            self._label(img, draw, label)
         if px_per_cm is not None:
-            self._scale_bar(draw, px_per_cm)
+            self._scale_bar(img, draw, px_per_cm)
         dilation = float(np.interp(t_s, self.time_s, self.dilation_cm))
         if self.gauge:
-            self._gauge(draw, dilation)
+            self._gauge(img, draw, dilation)
         if self.inset:
             self._cervicograph(draw, t_s, dilation)
         end = self.time_s[-1]
@@ -139,16 +177,18 @@ class Annotator:
                        fill=(240, 200, 90, 220))
         return np.asarray(img)
 
-    def _readout(self, draw: ImageDraw.ImageDraw, lines: list[str]) -> None:
-        w = max(draw.textlength(text, font=self.font) for text in lines)
-        draw.rectangle((self.pad, self.pad, int(3 * self.pad + w),
+    def _readout(self, img: Image.Image, draw: ImageDraw.ImageDraw, lines: list[str]) -> None:
+        at = [(2 * self.pad, self.pad * 1.5 + n * self.line) for n in range(len(lines))]
+        right = max(self.texts.box(xy, text, self.font)[2] for xy, text in zip(at, lines))
+        draw.rectangle((self.pad, self.pad, right + self.pad,
                         2 * self.pad + self.line * len(lines)), fill=PANEL)
-        for n, text in enumerate(lines):
-            draw.text((2 * self.pad, self.pad * 1.5 + n * self.line), text, font=self.font, fill=WHITE)
+        for xy, text in zip(at, lines):
+            self.texts.draw(img, xy, text, self.font, WHITE)
 
-    def _label(self, draw: ImageDraw.ImageDraw, label: Label) -> None:
+    def _label(self, img: Image.Image, draw: ImageDraw.ImageDraw, label: Label) -> None:
         (ax, ay), (tx, ty) = label.anchor_xy, label.text_xy
-        w = draw.textlength(label.text, font=self.small)
+        x0, _, x1, _ = self.texts.box((0, 0), label.text, self.small, "lm")
+        w = x1 - x0
         tx = min(max(tx, self.pad), self.width - self.pad - w)  # keep the text in the frame
         half = self.line / 2
         for used, box in ((self.gauge, self.gauge_box), (self.inset, self.inset_box)):
@@ -159,11 +199,11 @@ class Annotator:
         draw.line((ax, ay, near, ty), fill=WHITE, width=max(1, self.unit // 12))
         r = max(2, self.unit // 6)
         draw.ellipse((ax - r, ay - r, ax + r, ay + r), fill=WHITE)
-        box = draw.textbbox((tx, ty), label.text, font=self.small, anchor="lm")
+        box = self.texts.box((tx, ty), label.text, self.small, "lm")
         draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=PANEL)
-        draw.text((tx, ty), label.text, font=self.small, fill=WHITE, anchor="lm")
+        self.texts.draw(img, (tx, ty), label.text, self.small, WHITE, "lm")
 
-    def _scale_bar(self, draw: ImageDraw.ImageDraw, px_per_cm: float) -> None:
+    def _scale_bar(self, img: Image.Image, draw: ImageDraw.ImageDraw, px_per_cm: float) -> None:
         """1 cm (or 5 mm / 2 cm, whichever is closest to 1/8 of the width) at the section."""
         cm = min((0.5, 1.0, 2.0), key=lambda c: abs(c * px_per_cm - self.width / 8))
         x0, y = 2 * self.pad, self.height - 3 * self.pad - self.line // 2
@@ -175,9 +215,9 @@ class Annotator:
         for x in (x0, x1):
             draw.line((x, y - thick, x, y + thick), fill=WHITE, width=max(1, thick // 2))
         text = f"{cm:g} cm" if cm >= 1 else f"{10 * cm:g} mm"
-        draw.text(((x0 + x1) / 2, y - self.pad // 2), text, font=self.small, fill=WHITE, anchor="mb")
+        self.texts.draw(img, ((x0 + x1) / 2, y - self.pad // 2), text, self.small, WHITE, "mb")
 
-    def _gauge(self, draw: ImageDraw.ImageDraw, dilation_cm: float) -> None:
+    def _gauge(self, img: Image.Image, draw: ImageDraw.ImageDraw, dilation_cm: float) -> None:
         """The current opening over the circles 1-10 cm: a disc of its own width at the
         gauge's scale, sliding along the row between the circles it lies between."""
         s, base = self.gauge_scale, self.gauge_base
@@ -189,8 +229,8 @@ class Annotator:
             draw.ellipse((cx - r, base - 2 * r, cx + r, base), fill=(250, 200, 70, 170),
                          outline=MARK, width=max(1, self.unit // 8))
         x0, y0, _, _ = self.gauge_box
-        draw.text((x0 + self.pad, y0 + self.pad // 2), f"Opening {dilation_cm:4.2f} cm",
-                  font=self.small, fill=MARK)
+        self.texts.draw(img, (x0 + self.pad, y0 + self.pad // 2), f"Opening {dilation_cm:4.2f} cm",
+                        self.small, MARK)
 
     def _cervicograph(self, draw: ImageDraw.ImageDraw, t_s: float, dilation_cm: float) -> None:
         """Dilation against time, 0-10 cm over the whole run, drawn up to this frame."""

@@ -89,6 +89,8 @@ def _parser() -> argparse.ArgumentParser:
                         ("gauge", "the 1-10 cm dilation gauge"),
                         ("inset", "the inset cervicograph")):
         ren.add_argument(f"--no-{extra}", dest=extra, action="store_false", help=f"leave out {what}")
+    ren.add_argument("--antialias", action="store_true", help="smooth edges with 4x "
+                     "multisampling (2.6x the OpenGL time in software rendering)")
     ren.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
                      help="render in N processes (default: the number of cores); the frames "
                      "are the same bit for bit")
@@ -319,7 +321,8 @@ def _render(args: argparse.Namespace) -> None:
                                 progress=lambda t: bar.update_to(t / 3600.0))
                 bar.update_to(traj.summary["end_time_h"])
         with Progress("render", None, "frames") as bar:
-            extras = render.Extras(args.anatomy, args.labels, args.gauge, args.inset)
+            extras = render.Extras(args.anatomy, args.labels, args.gauge, args.inset,
+                                   args.antialias)
             frames = render.render_frames(traj, seconds=args.seconds, fps=args.fps, size=size,
                                           camera_name=args.camera, progress=bar, extras=extras,
                                           workers=workers)

@@ -63,13 +63,15 @@ class Extras:
     ``anatomy``: the cervix as a tube, the lower uterine segment, fornices and upper vagina
     (off: the arms under a thin covering, as before); ``labels``: the internal and external
     os and the balloon, and the scale bar; ``gauge``: the 1-10 cm dilation gauge;
-    ``inset``: the cervicograph up to the frame's time.
+    ``inset``: the cervicograph up to the frame's time. ``antialias``: 4x multisampling,
+    off by default: in software OpenGL it costs 2.6 times the rendering (docs/rendering.md).
     """
 
     anatomy: bool = True
     labels: bool = True
     gauge: bool = True
     inset: bool = True
+    antialias: bool = False
 
 
 #: The cervix width r = l + s_init (Table 1) the scene files' cameras are placed for.
@@ -136,7 +138,8 @@ def _backdrop(height: int, width: int) -> np.ndarray:
     background is exactly black."""
     top, bottom = np.array([72, 82, 98]), np.array([10, 12, 18])
     w = np.linspace(0.0, 1.0, height)[:, None, None]
-    return np.broadcast_to(((1 - w) * top + w * bottom).astype(np.uint8), (height, width, 3))
+    return np.ascontiguousarray(np.broadcast_to(((1 - w) * top + w * bottom).astype(np.uint8),
+                                                (height, width, 3)))
 
 
 class FrameRenderer:
@@ -158,6 +161,7 @@ class FrameRenderer:
             cam.pos = [scale * x for x in cam.pos]
         spec.visual.global_.offwidth = max(width, 640)
         spec.visual.global_.offheight = max(height, 480)
+        spec.visual.quality.offsamples = 4 if extras.antialias else 0
         x, y, _ = spec.camera(camera_name).pos
         self.facing = math.atan2(y, x)  # the azimuth the camera looks from
         cutaway = camera_name in CUTAWAYS
@@ -167,6 +171,10 @@ class FrameRenderer:
         self.m = m = compile_spec(spec)
         self.d = mujoco.MjData(m)
         self.anatomy.bind(m)
+        # Mesa's software renderer draws in the calling thread: with a renderer per core its
+        # own threads only add synchronisation (docs/rendering.md). Read when this process's
+        # first context is made; a value set by the user stands.
+        os.environ.setdefault("LP_NUM_THREADS", "0")
         try:
             self.renderer = mujoco.Renderer(m, height, width, max_geom=1000)
         except Exception as exc:  # EGL/OSMesa/GLFW failures surface as various errors
@@ -199,7 +207,7 @@ class FrameRenderer:
         self.device.draw(self.renderer.scene, m, d, self.run.params)
         image = self.renderer.render()
         background = (image[..., 0] | image[..., 1] | image[..., 2]) == 0
-        np.copyto(image, self.backdrop, where=background[..., None])
+        np.putmask(image, np.repeat(background[..., None], 3, axis=2), self.backdrop)
         labels, scale = self._labels(theta) if self.extras.labels else ([], None)
         return self.annotator.draw(image, t, overlay_lines(self.run, t), labels, scale)
 
@@ -320,7 +328,9 @@ class Workers:
         self.done, self.taken = ctx.Array("l", n), ctx.Array("l", n)  # frames, blocks per process
         self.mapped = ctx.Array("b", n)  # whether each worker has mapped the frames file
         self.errors = ctx.Queue()
-        self.tasks = [ctx.SimpleQueue() for _ in range(self.first, n)]
+        # Queues with a feeder thread: a put never blocks, so a worker that died before
+        # taking its video (e.g. a script without a __main__ guard) is found, not waited on.
+        self.tasks = [ctx.Queue() for _ in range(self.first, n)]
         self.procs = [ctx.Process(target=_worker, daemon=True, args=(
                           q, self.claimed, self.done, self.taken, self.mapped, k, self.errors))
                       for k, q in zip(range(self.first, n), self.tasks)]
@@ -375,6 +385,8 @@ class Workers:
             if proc.is_alive():
                 proc.terminate()
             proc.join()
+        for q in self.tasks:  # (a video no worker took must not hold this process at exit)
+            q.cancel_join_thread()
 
     def __enter__(self) -> Workers:
         return self

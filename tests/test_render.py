@@ -257,3 +257,30 @@ def test_workers_render_the_same_frames_bit_for_bit(induction):
         three = render.render_frames(induction, times=times, workers=workers, **kw)
     assert np.array_equal(one, three)
     assert sum(workers.taken[:]) == 4 and not workers.procs[0].is_alive()
+
+
+def test_antialias_blends_only_the_edges(induction):
+    """Extras(antialias=True): 4x multisampling changes the pixels along edges (a few per
+    cent of the frame), not the surfaces, and so adds intermediate colours."""
+    t = float(induction["time_s"][len(induction["time_s"]) // 2])
+    frames = []
+    for antialias in (False, True):
+        with render.FrameRenderer(induction, (320, 240), "sagittal",
+                                  render.Extras(antialias=antialias)) as fr:
+            frames.append(fr.render(t).astype(int))
+    changed = (np.abs(frames[1] - frames[0]).sum(axis=2) > 0).mean()
+    assert 0.002 < changed < 0.1
+    colours = [len(np.unique(f.reshape(-1, 3), axis=0)) for f in frames]
+    assert colours[1] > colours[0]
+
+
+def test_a_worker_that_died_is_reported_not_waited_on(induction):
+    """The video is handed to a worker that is already gone: one-line RenderError, no hang
+    (the job is far larger than a pipe's buffer)."""
+    times = np.linspace(0.0, induction.summary["end_time_h"] * 3600.0, 8)
+    job = render._Job(induction, times, (32, 24), "side", render.Extras())
+    with render.Workers(1, parent_renders=False) as workers:
+        workers.procs[0].kill()
+        workers.procs[0].join()
+        with pytest.raises(render.RenderError, match="render worker failed"):
+            workers.render(job, None)
