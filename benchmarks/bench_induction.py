@@ -19,14 +19,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
-import sys
-import tempfile
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from turns import THIS_TREE, in_turns
 
 
 def cases() -> dict:
@@ -80,32 +75,17 @@ def print_table(m: dict[str, dict], repeats: int) -> None:
 
 
 def against(rev: str, rounds: int, repeats: int) -> None:
-    with tempfile.TemporaryDirectory() as tmp:
-        tree = Path(tmp) / "rev"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), rev],
-                       check=True, capture_output=True)
-        try:
-            trees = {rev: tree, "this tree": ROOT}
-            got: dict[str, list[dict]] = {k: [] for k in trees}
-            for _ in range(rounds):
-                for label, path in trees.items():
-                    env = dict(os.environ, PYTHONPATH=str(path))
-                    proc = subprocess.run([sys.executable, __file__, "--json", "--repeats", str(repeats)],
-                                          env=env, cwd=path, check=True, capture_output=True, text=True)
-                    got[label].append(json.loads(proc.stdout.strip().splitlines()[-1]))
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
-                           check=True, capture_output=True)
+    got = in_turns(rev, __file__, lambda ours: ["--json", "--repeats", str(repeats)], rounds)
     print(f"simulation loop, median over {rounds} rounds x {repeats} runs, taken in turns")
     print(f"| case | {rev} [ms] | this tree [ms] | ratio |")
     print("|---|---|---|---|")
-    for name in got["this tree"][0]:
+    for name in got[THIS_TREE][0]:
         if name not in got[rev][0]:
-            after = statistics.median(r[name]["wall_s"] for r in got["this tree"])
+            after = statistics.median(r[name]["wall_s"] for r in got[THIS_TREE])
             print(f"| {name} | | {after * 1e3:.1f} | |")
             continue
         before = statistics.median(r[name]["wall_s"] for r in got[rev])
-        after = statistics.median(r[name]["wall_s"] for r in got["this tree"])
+        after = statistics.median(r[name]["wall_s"] for r in got[THIS_TREE])
         print(f"| {name} | {before * 1e3:.1f} | {after * 1e3:.1f} | {after / before:.2f} |")
 
 

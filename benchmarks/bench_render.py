@@ -22,19 +22,17 @@ import hashlib
 import json
 import os
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import mediapy  # noqa: F401  (imported before any timing: render.write imports it)
+from turns import THIS_TREE, in_turns
 
 import cervixmj  # noqa: F401  (sets MUJOCO_GL=egl before mujoco loads)
 from cervixmj import render, simulate
 from cervixmj.params import defaults
 
-ROOT = Path(__file__).resolve().parent.parent
 CURRENT = hasattr(render, "Workers")  # False when run against an older tree
 
 
@@ -103,23 +101,7 @@ def against(rev: str, args: argparse.Namespace) -> None:
               args.workers, "--camera", args.camera, "--seconds", str(args.seconds)]
     passed += ["--plain"] if args.plain else []
     ours = ["--antialias"] if args.antialias else []  # (older trees always multisampled)
-    with tempfile.TemporaryDirectory() as tmp:
-        tree = Path(tmp) / "rev"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), rev],
-                       check=True, capture_output=True)
-        try:
-            trees = {rev: tree, "this tree": ROOT}
-            got: dict[str, list[dict]] = {k: [] for k in trees}
-            for _ in range(args.rounds):
-                for label, path in trees.items():
-                    env = dict(os.environ, PYTHONPATH=str(path))
-                    own = ours if path == ROOT else []
-                    proc = subprocess.run([sys.executable, __file__, *passed, *own], env=env, cwd=path,
-                                          check=True, capture_output=True, text=True)
-                    got[label].append(json.loads(proc.stdout.strip().splitlines()[-1]))
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
-                           check=True, capture_output=True)
+    got = in_turns(rev, __file__, lambda mine: passed + (ours if mine else []), args.rounds)
     print(f"{round(30 * args.seconds)} frames, simulate + render + encode, median over "
           f"{args.rounds} rounds x {args.repeats} runs, taken in turns; {rev}: its default "
           f"video in one process; this tree: camera {args.camera}, "
@@ -131,10 +113,10 @@ def against(rev: str, args: argparse.Namespace) -> None:
         return statistics.median(r[name]["simulate_s"] + r[name]["render_s"] + r[name]["encode_s"]
                                  for r in runs)
 
-    for name in got["this tree"][0]:
+    for name in got[THIS_TREE][0]:
         size = name.split(",")[0]
         before = total(got[rev], f"{size}, 1 process")
-        after = total(got["this tree"], name)
+        after = total(got[THIS_TREE], name)
         print(f"| {name} | {before:.1f} | {after:.1f} | {after / before:.2f} |")
 
 

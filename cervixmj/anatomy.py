@@ -217,6 +217,7 @@ class Anatomy:
             self.phi = facing + math.pi / 2.0 + math.pi * np.arange(N_AZIMUTH // 2 + 1) / (N_AZIMUTH // 2)
         self.wrap = facing is None
         self._ids: dict[str, tuple[int, int, int, int]] = {}
+        self._last: tuple[tuple, dict[str, np.ndarray] | None] = ((), None)
 
     # -- geometry --------------------------------------------------------------------------
     def surfaces(self, theta: Sequence[float], moving_only: bool = False
@@ -226,6 +227,7 @@ class Anatomy:
         faces (f, 3))."""
         th = theta_field(theta, self.phi, self.first_azimuth)
         prof = profiles(self.sizes, th)
+        self._last = (tuple(theta), prof)  # (the labels' landmarks lie on a cut: reused)
         cos, sin = np.cos(self.phi)[:, None], np.sin(self.phi)[:, None]
         out = {}
         for name, parts in self.meshes.items():
@@ -292,12 +294,26 @@ class Anatomy:
     def landmarks(self, theta: Sequence[float], azimuth: float) -> dict[str, np.ndarray]:
         """Points to label, on the canal wall at ``azimuth``: the internal os (the arm tip's
         edge) and the external os (the canal's exit)."""
-        th = theta_field(theta, np.array([azimuth]), self.first_azimuth)
-        prof = profiles(self.sizes, th)
+        row, prof = self._cut_profile(theta, azimuth)
+        if prof is None:
+            row, prof = 0, profiles(self.sizes, theta_field(theta, np.array([azimuth]),
+                                                            self.first_azimuth))
         c, s = math.cos(azimuth), math.sin(azimuth)
         return {name: np.array([pt[0] * c, pt[0] * s, pt[1]]) for name, pt in
-                (("internal os", prof["canal"][0, 0]), ("external os", prof["canal"][0, -1]),
-                 ("vaginal wall", prof["vagina_outer"][0, -1]))}
+                (("internal os", prof["canal"][row, 0]), ("external os", prof["canal"][row, -1]),
+                 ("vaginal wall", prof["vagina_outer"][row, -1]))}
+
+    def _cut_profile(self, theta: Sequence[float], azimuth: float
+                     ) -> tuple[int, dict[str, np.ndarray] | None]:
+        """The last frame's profiles and the row at ``azimuth``, if it is one of the
+        cutaway's two cuts and the arms have not moved since (the sagittal labels' case)."""
+        last_theta, prof = self._last
+        if prof is None or self.wrap or last_theta != tuple(theta):
+            return 0, None
+        for row in (0, len(self.phi) - 1):
+            if abs(math.remainder(self.phi[row] - azimuth, 2.0 * math.pi)) < 1e-9:
+                return row, prof
+        return 0, None
 
     # -- the scene model ---------------------------------------------------------------------
     def attach(self, spec: mujoco.MjSpec, see_through: bool) -> None:

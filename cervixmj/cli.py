@@ -198,7 +198,7 @@ def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
     if args.rrd is not None:
         check_out_file(args.rrd, (".rrd",), "--rrd")
     if args.check:
-        _builds(p, args.model)
+        variants.check_builds(p, args.model)
         print(f"ok: parameters valid, the {args.model} model builds, {args.out} is writable")
         return
     with _progress_hours(p.max_time_h, f"{args.model}/{args.scenario}") as bar:
@@ -217,17 +217,6 @@ def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
           f"dilation {s['final_dilation_cm']:.3f} cm, effacement {s['final_effacement_cm']:.3f} cm, "
           f"max K1 {s['max_k1_Nm_per_rad']:.4g} N m/rad, max K2 {s['max_k2_N_per_m']:.4g} N/m "
           f"-> {out}")
-
-
-def _builds(p: params_mod.Params, model: str) -> None:
-    """Compile the model of ``p`` (a model MuJoCo cannot compile is bad input here)."""
-    try:
-        variants.get(model).build(p)
-    except ParameterError:
-        raise
-    except Exception as exc:
-        raise ParameterError(f"the {model} model cannot be built from these parameters: "
-                             f"{one_line(exc)}") from None
 
 
 def _reproduce(args: argparse.Namespace, p: params_mod.Params) -> None:

@@ -19,7 +19,7 @@ import numpy as np
 
 from cervixmj import devices
 from cervixmj.model import MODELS_DIR, Arm, apply_arm, apply_options, compile_spec
-from cervixmj.parameter import Bounds, Param, ParameterError, declared, lookup, param
+from cervixmj.parameter import Bounds, Param, ParameterError, declared, lookup, one_line, param
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -131,3 +131,15 @@ def get(name: str) -> Variant:
 
 def parameters() -> list[Param]:
     return declared(REGISTRY.values())
+
+
+def check_builds(p: Params, model: str) -> None:
+    """Compile the model of ``p``: one MuJoCo cannot compile is bad input (ParameterError),
+    found before any work."""
+    try:
+        get(model).build(p)
+    except ParameterError:
+        raise
+    except Exception as exc:
+        raise ParameterError(f"the {model} model cannot be built from these parameters: "
+                             f"{one_line(exc)}") from None

@@ -13,7 +13,7 @@ import sys
 
 from cervixmj import params as params_mod
 from cervixmj import variants
-from cervixmj.parameter import ParameterError, one_line
+from cervixmj.parameter import ParameterError
 from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory
 from cervixmj.viewer.playback import COMPRESSION_H_PER_S
@@ -40,13 +40,7 @@ def command(args: argparse.Namespace) -> None:
     else:
         model, scenario = args.model, args.scenario
         p = params_mod.load(args.config, args.assign, model=model)
-        try:
-            variants.get(model).build(p)
-        except ParameterError:
-            raise
-        except Exception as exc:
-            raise ParameterError(f"the {model} model cannot be built from these parameters: "
-                                 f"{one_line(exc)}") from None
+        variants.check_builds(p, model)
     serve(p, scenario, model, compression_h_per_s=args.compression, run=run, host=args.host,
           port=args.port, native=args.native)
 
