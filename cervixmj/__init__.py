@@ -18,8 +18,17 @@ if sys.platform.startswith("linux"):
 from cervixmj.outputs import load_run  # noqa: E402
 from cervixmj.params import ParameterError, Params  # noqa: E402
 from cervixmj.params import load as load_params  # noqa: E402
-from cervixmj.reference import solve as reference_solve  # noqa: E402
 from cervixmj.simulation import simulate  # noqa: E402
 
 __all__ = ["ParameterError", "Params", "load_params", "load_run", "reference_solve", "simulate"]
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    """``reference_solve`` on first use: scipy's integrate takes 3 s to import here, which
+    every render worker and command would pay for nothing."""
+    if name == "reference_solve":
+        from cervixmj.reference import solve
+
+        return solve
+    raise AttributeError(f"module 'cervixmj' has no attribute {name!r}")
