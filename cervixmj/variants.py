@@ -75,12 +75,15 @@ FULL_SUFFIXES = tuple(f"_{k}" for k in range(4))
 
 
 def _place_uterus(geom, anchor_radius: float) -> None:
-    """Put a lower-uterine-segment plate's inner face on the line rising from the anchor."""
+    """Put a lower-uterine-segment plate's inner face on the line rising from the anchor at
+    UTERUS_INCLINE_DEG from the horizontal (position and tilt)."""
     phi = np.radians(UTERUS_INCLINE_DEG)
     half_length, _, half_thickness = geom.size
     up = np.array([np.cos(phi), 0.0, np.sin(phi)])  # along the plate, away from the os
     inward = np.array([-np.sin(phi), 0.0, np.cos(phi)])  # its face normal, towards the balloon
     geom.pos = np.array([anchor_radius, 0.0, 0.0]) + half_length * up - half_thickness * inward
+    geom.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT  # tilted by phi about -y
+    geom.quat = [np.cos(phi / 2.0), 0.0, -np.sin(phi / 2.0), 0.0]
 
 
 def _customize_full(spec: mujoco.MjSpec, p: Params) -> None:
