@@ -21,6 +21,9 @@ if TYPE_CHECKING:
 _PACKAGE_MODELS = Path(__file__).resolve().parent / "models"  # wheel installs
 _REPO_MODELS = Path(__file__).resolve().parent.parent / "models"  # source checkouts
 MODELS_DIR = _PACKAGE_MODELS if _PACKAGE_MODELS.is_dir() else _REPO_MODELS
+#: the full model's lower uterine segment plates, from the horizontal (cervix_full.xml);
+#: the variant places them (variants.py), a balloon's fit check needs their room
+UTERUS_INCLINE_DEG = 60.0
 
 
 @dataclasses.dataclass(frozen=True)

@@ -18,7 +18,14 @@ import mujoco
 import numpy as np
 
 from cervixmj import devices
-from cervixmj.model import MODELS_DIR, Arm, apply_arm, apply_options, compile_spec
+from cervixmj.model import (
+    MODELS_DIR,
+    UTERUS_INCLINE_DEG,
+    Arm,
+    apply_arm,
+    apply_options,
+    compile_spec,
+)
 from cervixmj.parameter import Bounds, Param, ParameterError, declared, lookup, one_line, param
 
 if TYPE_CHECKING:
@@ -70,7 +77,6 @@ class Variant:
 
 # --- full: four arms, canal-wall plates and the lower uterine segment -------------------
 WALL_HALF_WIDTH = 1.1  # x l: each arm's contact plate reaches past its neighbours' edges
-UTERUS_INCLINE_DEG = 60.0  # lower uterine segment plates, from the horizontal
 FULL_SUFFIXES = tuple(f"_{k}" for k in range(4))
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from cervixmj.devices import Binding, Device
 from cervixmj.drawing import add_capsule, hours_minutes
-from cervixmj.model import MODELS_DIR, attach_fragment
+from cervixmj.model import MODELS_DIR, UTERUS_INCLINE_DEG, attach_fragment
 from cervixmj.parameter import Bounds, ParameterError, param
 from cervixmj.trajectory import crossing_time
 
@@ -50,9 +50,10 @@ def semi_axes_m(p: Params) -> tuple[float, float]:
     return radial_cm / 100.0, aspect * radial_cm / 100.0
 
 
-#: the lower uterine segment's plates (60 degrees, models/cervix_full.xml) leave room for a
-#: balloon radius up to tan 60 x l around the canal axis
-UTERUS_ROOM = math.tan(math.radians(60.0))
+#: the lower uterine segment's plates (at UTERUS_INCLINE_DEG = b, models/cervix_full.xml)
+#: leave room for a sphere up to l cot(b/2) in radius on the closed os (centre at r, the
+#: plates' distance l sin b + r cos b >= r): 1.73 l at 60 degrees
+UTERUS_ROOM = 1.0 / math.tan(math.radians(UTERUS_INCLINE_DEG) / 2.0)
 
 
 def check_fits(p: Params) -> None:
@@ -64,7 +65,8 @@ def check_fits(p: Params) -> None:
         most = 4.0 / 3.0 * math.pi * aspect * (100.0 * room) ** 3
         raise ParameterError(
             f"parameter balloon_fill_ml = {p.balloon_fill_ml:g}: a {200 * radial:.2f} cm wide balloon "
-            f"does not fit the lower uterine segment (radius up to tan 60 x l = {100 * room:.2f} cm); "
+            f"does not fit the lower uterine segment (radius up to {UTERUS_ROOM:.3g} l = "
+            f"{100 * room:.2f} cm); "
             f"must be in [1, {most:.3g}] for this wall thickness and shape")
 
 
