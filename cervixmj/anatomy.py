@@ -353,13 +353,16 @@ class Anatomy:
 
 
 def _difference(a: np.ndarray, axis: int) -> np.ndarray:
-    """Central differences along ``axis`` (one-sided at the ends), unscaled: only the
-    direction of the tangents they give is used."""
-    a = np.moveaxis(a, axis, 0)
+    """Central differences along ``axis`` (0 or 1; one-sided at the ends), unscaled: only
+    the direction of the tangents they give is used."""
     d = np.empty_like(a)
-    d[1:-1] = a[2:] - a[:-2]
-    d[0], d[-1] = a[1] - a[0], a[-1] - a[-2]
-    return np.moveaxis(d, 0, axis)
+    if axis == 0:
+        d[1:-1] = a[2:] - a[:-2]
+        d[0], d[-1] = a[1] - a[0], a[-1] - a[-2]
+    else:  # (np.moveaxis would cost as much as the differences on grids this small)
+        d[:, 1:-1] = a[:, 2:] - a[:, :-2]
+        d[:, 0], d[:, -1] = a[:, 1] - a[:, 0], a[:, -1] - a[:, -2]
+    return d
 
 
 def _fan(n: int) -> np.ndarray:
