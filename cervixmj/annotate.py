@@ -114,8 +114,8 @@ class Annotator:
         return np.stack([left + (right - left) * np.asarray(t_h) / self.end_h,
                          bottom - (bottom - top) * np.clip(cm, 0, 10) / 10.0], axis=-1)
 
-    def _static_layers(self) -> list[tuple[tuple[int, int, int, int], np.ndarray, np.ndarray]]:
-        """(box, premultiplied colour x 255, 255 - alpha) of each fixed panel, for blending."""
+    def _static_layers(self) -> list[tuple[tuple[int, int], Image.Image]]:
+        """(top-left corner, RGBA image) of each fixed panel, pasted through its own alpha."""
         boxes = ([self.gauge_box] if self.gauge else []) + ([self.inset_box] if self.inset else [])
         if not boxes:
             return []
@@ -145,20 +145,13 @@ class Annotator:
                 (x, _), = self._xy(np.array([t_h]), np.zeros(1))
                 draw.text((x, bottom + 2), f"{t_h} h", font=self.small, fill=DIM, anchor="mt")
             draw.text((right, top - 2), "cm", font=self.small, fill=DIM, anchor="rb")
-        rgba = np.asarray(img).astype(np.uint16)
-        layers = []
-        for x0, y0, x1, y1 in boxes:
-            part = rgba[y0:y1 + 1, x0:x1 + 1]
-            alpha = part[..., 3:]
-            layers.append(((x0, y0, x1 + 1, y1 + 1), part[..., :3] * alpha, 255 - alpha))
-        return layers
+        return [((x0, y0), img.crop((x0, y0, x1 + 1, y1 + 1))) for x0, y0, x1, y1 in boxes]
 
     def draw(self, frame: np.ndarray, t_s: float, lines: list[str], labels: list[Label],
              px_per_cm: float | None) -> np.ndarray:
-        for (x0, y0, x1, y1), colour, keep in self.layers:
-            region = frame[y0:y1, x0:x1]
-            region[:] = (region * keep + colour + 127) // 255
         img = Image.fromarray(frame)
+        for corner, layer in self.layers:
+            img.paste(layer, corner, layer)
         draw = ImageDraw.Draw(img, "RGBA")
         self._readout(img, draw, lines)
         for label in labels:
@@ -238,7 +231,7 @@ class Annotator:
         t_h = np.append(self.time_s[shown], t_s) / 3600.0
         pts = self._xy(t_h, np.append(self.dilation_cm[shown], dilation_cm))
         if len(pts) > 1:
-            draw.line([tuple(p) for p in pts], fill=MARK, width=max(2, self.unit // 8))
+            draw.line(pts.ravel().tolist(), fill=MARK, width=max(2, self.unit // 8))
         hx, hy = pts[-1]
         r = max(2, self.unit // 5)
         draw.ellipse((hx - r, hy - r, hx + r, hy + r), fill=MARK)

@@ -193,6 +193,7 @@ class FrameRenderer:
         self.balloon = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "balloon")  # if any
         self.annotator = Annotator(run, size, extras.gauge, extras.inset)
         self.backdrop = _backdrop(height, width)
+        self._mask = np.empty((height, width, 3), dtype=bool)
         self.size = size
 
     def render(self, t: float) -> np.ndarray:
@@ -207,7 +208,8 @@ class FrameRenderer:
         self.device.draw(self.renderer.scene, m, d, self.run.params)
         image = self.renderer.render()
         background = (image[..., 0] | image[..., 1] | image[..., 2]) == 0
-        np.putmask(image, np.repeat(background[..., None], 3, axis=2), self.backdrop)
+        self._mask[...] = background[..., None]  # (into a buffer: cheaper than np.repeat)
+        np.putmask(image, self._mask, self.backdrop)
         labels, scale = self._labels(theta) if self.extras.labels else ([], None)
         return self.annotator.draw(image, t, overlay_lines(self.run, t), labels, scale)
 
