@@ -103,8 +103,9 @@ def against(rev: str, args: argparse.Namespace) -> None:
     ours = ["--antialias"] if args.antialias else []  # (older trees always multisampled)
     got = in_turns(rev, __file__, lambda mine: passed + (ours if mine else []), args.rounds)
     print(f"{round(30 * args.seconds)} frames, simulate + render + encode, median over "
-          f"{args.rounds} rounds x {args.repeats} runs, taken in turns; {rev}: its default "
-          f"video in one process; this tree: camera {args.camera}, "
+          f"{args.rounds} rounds x {args.repeats} runs, taken in turns; {rev}: the same case "
+          f"where it has worker processes, else its default video in one process; this tree: "
+          f"camera {args.camera}, "
           f"{'plain' if args.plain else 'all extras'}{', antialiased' if args.antialias else ''}")
     print(f"| case | {rev} [s] | this tree [s] | this tree / {rev} |")
     print("|---|---|---|---|")
@@ -115,7 +116,7 @@ def against(rev: str, args: argparse.Namespace) -> None:
 
     for name in got[THIS_TREE][0]:
         size = name.split(",")[0]
-        before = total(got[rev], f"{size}, 1 process")
+        before = total(got[rev], name if name in got[rev][0] else f"{size}, 1 process")
         after = total(got[THIS_TREE], name)
         print(f"| {name} | {before:.1f} | {after:.1f} | {after / before:.2f} |")
 
