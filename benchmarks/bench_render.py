@@ -9,8 +9,9 @@ The issue's case is a 30 s, 30 fps, 640x480 video of a full induction; 1280x720 
 too. ``--plain`` renders what the video showed before the anatomy (the arms under a thin
 covering, no labels, gauge or inset); the default is what ``cervixmj render`` makes now;
 ``--antialias`` adds its 4x multisampling.
-``--against REV`` renders that git revision's default video (checked out in a temporary
-worktree, one process) and this tree's in turns, so that both see the same machine: on a
+``--against REV`` renders that git revision's video (checked out in a temporary worktree:
+the same cases where it has worker processes, else its default video in one process) and
+this tree's in turns, so that both see the same machine: on a
 shared machine absolute times drift, the ratios are the numbers to compare. Software
 rendering (Mesa EGL) on this machine's cores.
 """
@@ -47,12 +48,12 @@ def one_video(size: tuple[int, int], out: Path, camera: str, plain: bool, antial
         frames = render.render_frames(traj, seconds=seconds, fps=30, size=size)
     else:
         off = dict(anatomy=False, labels=False, gauge=False, inset=False) if plain else {}
-        off = {**off, "antialias": True} if antialias else off
         with render.start_workers(render.frame_count(seconds, 30), workers) as pool:
             traj = simulate(p, "pin", "full")  # (as cervixmj render: the workers start first)
             t1 = time.perf_counter()
             frames = render.render_frames(traj, seconds=seconds, fps=30, size=size,
-                                          camera_name=camera, extras=render.Extras(**off),
+                                          camera_name=camera,
+                                          extras=render.Extras(**off, antialias=antialias),
                                           workers=pool)
     t2 = time.perf_counter()
     render.write(frames, out, "mp4", 30)
