@@ -89,15 +89,24 @@ class Sizes:
         return cls(p.wall_thickness_m, p.initial_opening_m, p.cervix_length_cm / 100.0)
 
 
+@functools.cache  # (every frame asks for the same few: made once, never written to)
+def _ramp(n: int, start: float = 0.0, stop: float = 1.0) -> np.ndarray:
+    u = np.linspace(start, stop, n)
+    u.flags.writeable = False
+    return u
+
+
 def _lerp(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
     """n points from a to b (each (m, 2)), as (m, n, 2)."""
-    u = np.linspace(0.0, 1.0, n)[None, :, None]
+    u = _ramp(n)[None, :, None]
     return a[:, None, :] * (1.0 - u) + b[:, None, :] * u
 
 
 def _pair(r, z) -> np.ndarray:
-    r, z = np.broadcast_arrays(np.asarray(r, float), np.asarray(z, float))
-    return np.stack([r, z], axis=-1)
+    r, z = np.asarray(r, float), np.asarray(z, float)
+    out = np.empty(np.broadcast_shapes(r.shape, z.shape) + (2,))
+    out[..., 0], out[..., 1] = r, z
+    return out
 
 
 def profiles(sz: Sizes, th: np.ndarray) -> dict[str, np.ndarray]:
@@ -115,13 +124,13 @@ def profiles(sz: Sizes, th: np.ndarray) -> dict[str, np.ndarray]:
     # vertical at its top; its wall's outer foot is where the portio ends.
     wide, top = UTERUS_RADIUS * R0, UTERUS_TOP * R0
     corner = np.array([wide, (wide - R0) * math.tan(UTERUS_START)])
-    u = np.linspace(0.0, 1.0, N_UTERUS)[None, :, None]
+    u = _ramp(N_UTERUS)[None, :, None]
     uterus = ((1 - u) ** 2 * anchor[:, None] + 2 * u * (1 - u) * corner
               + u ** 2 * np.array([wide, top]))
     uterus_outer = _offset(uterus, UTERUS_THICKNESS * R0, grow=False)
     base = uterus_outer[:, 0]
     # The external os's lip: half an ellipse under the wall, tangent to canal and portio.
-    t = np.linspace(math.pi, 2.0 * math.pi, N_LIP)[None, :]
+    t = _ramp(N_LIP, math.pi, 2.0 * math.pi)[None, :]
     half = (outer - r)[:, None] / 2.0
     depth = np.minimum(0.6 * half, 0.25 * R0)
     lip = _pair((r[:, None] + half) + half * np.cos(t), z_ext[:, None] + depth * np.sin(t))
@@ -129,7 +138,7 @@ def profiles(sz: Sizes, th: np.ndarray) -> dict[str, np.ndarray]:
     attach = exit_outer + FORNIX_ATTACH * (base - exit_outer)
     wall_r = outer + VAGINA_GAP * R0
     bend = _pair(wall_r, attach[:, 1] - 0.35 * R0)
-    s = np.linspace(0.0, 1.0, N_VAGINA - 4)[None, :, None]
+    s = _ramp(N_VAGINA - 4)[None, :, None]
     c1 = attach + R0 * np.array([0.25, 0.45])
     c2 = bend + R0 * np.array([0.0, 0.5])
     fornix = ((1 - s) ** 3 * attach[:, None] + 3 * (1 - s) ** 2 * s * c1[:, None]
@@ -236,7 +245,10 @@ class Anatomy:
             verts, norms, faces, base = [], [], [], 0
             for key, flip in parts:
                 curve = prof[key]
-                pts = np.stack([curve[..., 0] * cos, curve[..., 0] * sin, curve[..., 1]], axis=-1)
+                pts = np.empty(curve.shape[:2] + (3,))  # (cheaper than np.stack at this size)
+                np.multiply(curve[..., 0], cos, out=pts[..., 0])
+                np.multiply(curve[..., 0], sin, out=pts[..., 1])
+                pts[..., 2] = curve[..., 1]
                 verts.append(pts.reshape(-1, 3))
                 norms.append(self._normals(pts, flip).reshape(-1, 3))
                 faces.append(base + _grid_faces(*curve.shape[:2], self.wrap, flip))
@@ -281,9 +293,16 @@ class Anatomy:
                                            for i, k in enumerate(WALL_POLYGON)])
                     tri = _fan(len(pts2))
                 c, s = math.cos(self.phi[j]), math.sin(self.phi[j])
-                pts = np.stack([pts2[:, 0] * c, pts2[:, 0] * s, pts2[:, 1]], axis=-1)
-                e1, e2 = pts[tri[:, 1]] - pts[tri[:, 0]], pts[tri[:, 2]] - pts[tri[:, 0]]
-                back = np.cross(e1, e2) @ toward < 0.0  # wind every face towards the camera
+                pts = np.empty((len(pts2), 3))
+                np.multiply(pts2[:, 0], c, out=pts[:, 0])
+                np.multiply(pts2[:, 0], s, out=pts[:, 1])
+                pts[:, 2] = pts2[:, 1]
+                # Wind every face towards the camera. In the cut's plane a face's normal is
+                # D (sin phi, -cos phi, 0), D its (r, z) triangle's signed doubled area, so
+                # the normal along ``toward`` is D sin(phi - facing).
+                r, z = pts2[tri, 0], pts2[tri, 1]
+                area = (r[:, 1] - r[:, 0]) * (z[:, 2] - z[:, 0]) - (z[:, 1] - z[:, 0]) * (r[:, 2] - r[:, 0])
+                back = area * math.sin(self.phi[j] - self.facing) < 0.0
                 verts.append(pts)
                 faces.append(base + np.where(back[:, None], tri[:, ::-1], tri))
                 base += len(pts)
@@ -365,12 +384,18 @@ def _difference(a: np.ndarray, axis: int) -> np.ndarray:
     return d
 
 
+@functools.cache
 def _fan(n: int) -> np.ndarray:
     i = np.arange(1, n - 1)
-    return np.stack([np.zeros_like(i), i, i + 1], axis=-1)
+    tri = np.stack([np.zeros_like(i), i, i + 1], axis=-1)
+    tri.flags.writeable = False
+    return tri
 
 
+@functools.cache
 def _strip(n: int) -> np.ndarray:
     """Faces between a curve's n points (0..n-1) and its twin's (n..2n-1)."""
     i = np.arange(n - 1)
-    return np.concatenate([np.stack([i, i + 1, n + i + 1], -1), np.stack([i, n + i + 1, n + i], -1)])
+    tri = np.concatenate([np.stack([i, i + 1, n + i + 1], -1), np.stack([i, n + i + 1, n + i], -1)])
+    tri.flags.writeable = False
+    return tri

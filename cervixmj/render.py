@@ -193,7 +193,6 @@ class FrameRenderer:
         self.balloon = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "balloon")  # if any
         self.annotator = Annotator(run, size, extras.gauge, extras.inset)
         self.backdrop = _backdrop(height, width)
-        self._mask = np.empty((height, width, 3), dtype=bool)
         self.size = size
 
     def render(self, t: float) -> np.ndarray:
@@ -208,8 +207,8 @@ class FrameRenderer:
         self.device.draw(self.renderer.scene, m, d, self.run.params)
         image = self.renderer.render()
         background = (image[..., 0] | image[..., 1] | image[..., 2]) == 0
-        self._mask[...] = background[..., None]  # (into a buffer: cheaper than np.repeat)
-        np.putmask(image, self._mask, self.backdrop)
+        for c in range(3):  # a channel at a time: a (h, w, 3) mask took 5 times as long
+            np.copyto(image[..., c], self.backdrop[..., c], where=background)
         labels, scale = self._labels(theta) if self.extras.labels else ([], None)
         return self.annotator.draw(image, t, overlay_lines(self.run, t), labels, scale)
 
@@ -454,6 +453,12 @@ def _worker(tasks, claimed, done, taken, mapped, me: int, errors) -> None:
         raise SystemExit(1) from None
 
 
+#: x264's veryfast preset: 3x faster than its default here, no larger; subme=1 (the
+#: quickest sub-pixel motion search) takes a third less CPU again, for a 27 % larger file
+#: of the same PSNR (docs/rendering.md)
+H264_ARGS = ["-preset", "veryfast", "-x264-params", "subme=1"]
+
+
 def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:
     """MP4 (H.264) or GIF with mediapy, or a folder of PNGs; written under a temporary name
     and renamed, so a failed encode leaves nothing half-written."""
@@ -475,9 +480,8 @@ def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:
     try:
         if fmt == "gif":
             mediapy.write_video(tmp, frames, fps=fps, codec="gif")
-        else:  # x264's veryfast preset: 3x faster than its default here, no larger (rendering.md)
-            mediapy.write_video(tmp, frames, fps=fps, codec="h264",
-                                ffmpeg_args=["-preset", "veryfast"])
+        else:  # x264's veryfast preset at its quickest sub-pixel search (docs/rendering.md)
+            mediapy.write_video(tmp, frames, fps=fps, codec="h264", ffmpeg_args=H264_ARGS)
         os.replace(tmp, out)
     except Exception as exc:
         tmp.unlink(missing_ok=True)

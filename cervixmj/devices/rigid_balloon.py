@@ -94,10 +94,11 @@ class BalloonBinding(Binding):
         sensor = model.sensor("balloon_contacts")
         self.contacts = slice(int(sensor.adr[0]), int(sensor.adr[0] + sensor.dim[0]))
         # The net contact force on each arm (its wall and rim), where attach added sensors.
-        self.per_arm = [int(model.sensor_adr[i]) for i in range(model.nsensor)
-                        if model.sensor(i).name.startswith(PER_ARM_SENSOR)]
+        per_arm = [int(model.sensor_adr[i]) for i in range(model.nsensor)
+                   if model.sensor(i).name.startswith(PER_ARM_SENSOR)]
+        self.per_arm = np.array([[a, a + 1, a + 2] for a in per_arm], dtype=int).reshape(-1, 3)
         self.state_names = BalloonBinding.state_names + tuple(
-            f"contact_force_N_arm{k}" for k in range(len(self.per_arm)))
+            f"contact_force_N_arm{k}" for k in range(len(per_arm)))
 
     def state(self, qpos: np.ndarray, sensordata: np.ndarray) -> np.ndarray:
         """Balloon centre (m) after the step; total normal contact force (N) and deepest
@@ -106,8 +107,9 @@ class BalloonBinding(Binding):
         found = slots[..., 0] > 0
         force = np.where(found, slots[..., 1], 0.0).sum(axis=-1)
         depth = np.maximum(np.where(found, -slots[..., 4], 0.0).max(axis=-1), 0.0)
-        arms = [np.linalg.norm(sensordata[:, a:a + 3], axis=1)[:, None] for a in self.per_arm]
-        return np.concatenate([qpos[:, self.qpos:self.qpos + 3], force[:, None], depth[:, None], *arms],
+        arm_force = sensordata[:, self.per_arm]  # (inductions, arms, 3)
+        arms = np.sqrt(np.add.reduce(arm_force * arm_force, axis=-1))  # (as np.linalg.norm)
+        return np.concatenate([qpos[:, self.qpos:self.qpos + 3], force[:, None], depth[:, None], arms],
                               axis=1)
 
     def refine(self, before: np.ndarray, after: np.ndarray, substeps: np.ndarray) -> np.ndarray:
@@ -171,7 +173,7 @@ class BalloonBinding(Binding):
             **{f"peak_contact_force_N_arm{k}": float(state[held, 5 + k].max())
                for k in range(len(self.per_arm))},
             **({"peak_arm_contact_force_N": float(state[held, 5:5 + len(self.per_arm)].max())}
-               if self.per_arm else {}),
+               if len(self.per_arm) else {}),
         }
 
 
