@@ -185,6 +185,8 @@ class FrameRenderer:
             for azimuth, suffix in zip(variant.arm_azimuth_deg, variant.arm_suffixes):
                 if math.cos(math.radians(azimuth) - self.facing) > 0.5:
                     m.geom_rgba[m.geom_bodyid == m.body("arm" + suffix).id, 3] = 0.0
+        if extras.anatomy:  # the tissue shows the canal and the catheter runs along its axis
+            m.geom_rgba[m.geom("canal_axis").id, 3] = 0.0
         self.opt = mujoco.MjvOption()
         self.opt.geomgroup[2] = 0  # contact plates and the uterine segment: drawn as tissue
         self.opt.sitegroup[:] = 0
