@@ -194,9 +194,15 @@ def test_mujoco_warnings_go_to_the_run_not_the_working_folder(tmp_path, monkeypa
 def test_ctrl_c_in_a_sweep_says_how_to_resume(tmp_path):
     cfg = tmp_path / "s.toml"
     cfg.write_text('model = "full"\n[grid]\nballoon_fill_ml = [20, 25, 30, 35]\n')
-    proc = subprocess.Popen([sys.executable, "-m", "cervixmj.cli", "sweep", "--config", str(cfg),
-                             "--out", str(tmp_path / "o"), "--chunk-size", "1"],
-                            stderr=subprocess.PIPE, text=True)
+    # A shell's background job starts with Ctrl-C ignored, and an ignored signal stays ignored
+    # across exec: handled here, the child starts with it at its default, as from a terminal.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "cervixmj.cli", "sweep", "--config",
+                                 str(cfg), "--out", str(tmp_path / "o"), "--chunk-size", "1"],
+                                stderr=subprocess.PIPE, text=True)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     deadline = time.time() + 60
     while not list((tmp_path / "o" / "chunks").glob("*.parquet")) and time.time() < deadline:
         time.sleep(0.05)
