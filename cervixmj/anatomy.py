@@ -245,10 +245,7 @@ class Anatomy:
             verts, norms, faces, base = [], [], [], 0
             for key, flip in parts:
                 curve = prof[key]
-                pts = np.empty(curve.shape[:2] + (3,))  # (cheaper than np.stack at this size)
-                np.multiply(curve[..., 0], cos, out=pts[..., 0])
-                np.multiply(curve[..., 0], sin, out=pts[..., 1])
-                pts[..., 2] = curve[..., 1]
+                pts = _revolved(curve, cos, sin)
                 verts.append(pts.reshape(-1, 3))
                 norms.append(self._normals(pts, flip).reshape(-1, 3))
                 faces.append(base + _grid_faces(*curve.shape[:2], self.wrap, flip))
@@ -293,10 +290,7 @@ class Anatomy:
                                            for i, k in enumerate(WALL_POLYGON)])
                     tri = _fan(len(pts2))
                 c, s = math.cos(self.phi[j]), math.sin(self.phi[j])
-                pts = np.empty((len(pts2), 3))
-                np.multiply(pts2[:, 0], c, out=pts[:, 0])
-                np.multiply(pts2[:, 0], s, out=pts[:, 1])
-                pts[:, 2] = pts2[:, 1]
+                pts = _revolved(pts2, c, s)
                 # Wind every face towards the camera. In the cut's plane a face's normal is
                 # D (sin phi, -cos phi, 0), D its (r, z) triangle's signed doubled area, so
                 # the normal along ``toward`` is D sin(phi - facing).
@@ -369,6 +363,17 @@ class Anatomy:
             m.mesh_vert[vadr:vadr + len(v)] = (v - d.geom_xpos[gid]) @ rot
             m.mesh_normal[nadr:nadr + len(n)] = n @ rot
             mujoco.mjr_uploadMesh(m, context, mid)
+
+
+def _revolved(rz: np.ndarray, cos, sin) -> np.ndarray:
+    """Points (radius, z) (..., 2) turned to the azimuth whose cosine and sine are given
+    (broadcasting over the points' leading axes), as (..., 3); written into one array,
+    which is cheaper than np.stack on arrays this small."""
+    pts = np.empty(rz.shape[:-1] + (3,))
+    np.multiply(rz[..., 0], cos, out=pts[..., 0])
+    np.multiply(rz[..., 0], sin, out=pts[..., 1])
+    pts[..., 2] = rz[..., 1]
+    return pts
 
 
 def _difference(a: np.ndarray, axis: int) -> np.ndarray:

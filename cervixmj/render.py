@@ -458,7 +458,7 @@ def _worker(tasks, claimed, done, taken, mapped, me: int, errors) -> None:
 #: x264's veryfast preset: 3x faster than its default here, no larger; subme=1 (the
 #: quickest sub-pixel motion search) takes a third less CPU again, for a 27 % larger file
 #: of the same PSNR (docs/rendering.md)
-H264_ARGS = ["-preset", "veryfast", "-x264-params", "subme=1"]
+H264_ARGS = ("-preset", "veryfast", "-x264-params", "subme=1")
 
 
 def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:
@@ -482,7 +482,7 @@ def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:
     try:
         if fmt == "gif":
             mediapy.write_video(tmp, frames, fps=fps, codec="gif")
-        else:  # x264's veryfast preset at its quickest sub-pixel search (docs/rendering.md)
+        else:
             mediapy.write_video(tmp, frames, fps=fps, codec="h264", ffmpeg_args=H264_ARGS)
         os.replace(tmp, out)
     except Exception as exc:
