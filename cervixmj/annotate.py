@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
@@ -32,6 +33,98 @@ class Label:
     text_xy: tuple[float, float]
 
 
+class _Glyphs:
+    """One font's strings laid out from glyphs each rendered once, composited as Pillow's
+    FreeType renderer composites them: pen positions in 1/64 pixel (advances plus the
+    font's kerning) rounded to the pixel, each glyph blended *over* those before it. The
+    read-out's strings change every frame; FreeType took about a millisecond for each of
+    them, this a tenth of that, for the same pixels (tests/test_annotate.py)."""
+
+    def __init__(self, font: ImageFont.FreeTypeFont):
+        self.font = font
+        self._glyph: dict[str, tuple[np.ndarray, int, int] | None] = {}
+        self._steps: dict[str, int] = {}  # pen advance (1/64 px) from a pair's first to second
+        self._words: dict[tuple[str, int], tuple[np.ndarray, int, int]] = {}
+        # How far the baseline lies below the top anchor ("la") of a line.
+        self.ascent = font.getbbox("H", anchor="ls")[1] * -1 + font.getbbox("H", anchor="la")[1]
+
+    def _length64(self, text: str) -> int:
+        return round(self.font.getlength(text) * 64)
+
+    def glyph(self, ch: str) -> tuple[np.ndarray, int, int] | None:
+        """The glyph's coverage and its top-left corner from the pen on the baseline."""
+        if ch not in self._glyph:
+            size = 4 * int(self.font.size) + 8
+            im = Image.new("L", (size, size))
+            origin = size // 4
+            ImageDraw.Draw(im).text((origin, 3 * origin), ch, font=self.font, fill=255,
+                                    anchor="ls")
+            box = im.getbbox()
+            self._glyph[ch] = None if box is None else (
+                np.asarray(im.crop(box)), box[0] - origin, box[1] - 3 * origin)
+        return self._glyph[ch]
+
+    def pens(self, text: str) -> list[int]:
+        """Each character's pen position (1/64 px) from the string's start: the advance
+        from one character to the next is its own plus the pair's kerning."""
+        pens, pen, steps = [0] * len(text), 0, self._steps
+        for n in range(1, len(text)):
+            pair = text[n - 1:n + 1]
+            step = steps.get(pair)
+            if step is None:
+                step = steps[pair] = self._length64(pair) - self._length64(pair[1])
+            pen += step
+            pens[n] = pen
+        return pens
+
+    def mask(self, text: str, top_anchor: bool) -> tuple[Image.Image, int, int]:
+        """The string's coverage and its top-left corner from the anchor (the left end of
+        the line's top, "la", or of its baseline, "ls"). Words recur (labels, units) where
+        the numbers between them do not: each word is composed once per pen phase."""
+        pens = self.pens(text)
+        pieces = []
+        for match in re.finditer(r"\S+", text):
+            pen = pens[match.start()]
+            key = (match.group(), pen & 63)
+            if key not in self._words:
+                phase, glyphs = pen & 63, []
+                for ch, p in zip(match.group(), pens[match.start():match.end()]):
+                    g = self.glyph(ch)
+                    if g is not None:
+                        glyphs.append((g[0], ((phase + p - pen + 32) >> 6) + g[1], g[2]))
+                self._words[key] = _composite(glyphs)
+            word, x, y = self._words[key]
+            if word.size:
+                pieces.append((word, (pen >> 6) + x, y))
+        out, x0, y0 = _composite(pieces)
+        if not out.size:
+            return Image.new("L", (1, 1)), 0, 0
+        return Image.fromarray(out, "L"), x0, y0 + (self.ascent if top_anchor else 0)
+
+
+def _composite(pieces: list[tuple[np.ndarray, int, int]]) -> tuple[np.ndarray, int, int]:
+    """Coverage masks at (x, y), left to right, each blended over those before it as
+    Pillow's text renderer does; the result and its top-left corner."""
+    if not pieces:
+        return np.zeros((0, 0), dtype=np.uint8), 0, 0
+    x0 = min(x for _, x, _ in pieces)
+    y0 = min(y for _, _, y in pieces)
+    out = np.zeros((max(y + g.shape[0] for g, _, y in pieces) - y0,
+                    max(x + g.shape[1] for g, x, _ in pieces) - x0), dtype=np.uint8)
+    right = x0  # how far the masks so far reach: one starting left of it may overlap them
+    for g, x, y in pieces:
+        target = out[y - y0:y - y0 + g.shape[0], x - x0:x - x0 + g.shape[1]]
+        if x >= right:
+            target[...] = g
+        else:
+            t, src = target.astype(np.int32), g.astype(np.int32)
+            tmp = t * (255 - src) + 128  # Pillow's MULDIV255: t (255 - src) / 255
+            over = np.minimum(src + (((tmp >> 8) + tmp) >> 8), 255)
+            target[...] = np.where(src == 0, t, np.where(t > 0, over, src))
+        right = max(right, x + g.shape[1])
+    return out, x0, y0
+
+
 class _Texts:
     """Each string's coverage mask, rendered once and pasted in its colour: FreeType takes
     about a millisecond a string here, and most of a frame's strings recur (the labels, the
@@ -41,13 +134,20 @@ class _Texts:
 
     def __init__(self) -> None:
         self._masks: dict[tuple, tuple[Image.Image, int, int]] = {}
+        self._glyphs: dict[int, _Glyphs] = {}  # by the font's id (the fonts outlive this)
 
     def mask(self, text: str, font: ImageFont.ImageFont, anchor: str
              ) -> tuple[Image.Image, int, int]:
         """The string's mask and its top-left corner relative to the anchor point."""
         key = (text, id(font), anchor)
         hit = self._masks.get(key)
-        if hit is None:
+        if hit is None and anchor in ("la", "ls"):
+            if id(font) not in self._glyphs:
+                self._glyphs[id(font)] = _Glyphs(font)
+            if len(self._masks) >= self.LIMIT:
+                self._masks.clear()
+            hit = self._masks[key] = self._glyphs[id(font)].mask(text, anchor == "la")
+        elif hit is None:
             left, top, right, bottom = font.getbbox(text, anchor=anchor)
             im = Image.new("L", (max(int(right - left), 1), max(int(bottom - top), 1)))
             ImageDraw.Draw(im).text((-left, -top), text, font=font, fill=255, anchor=anchor)

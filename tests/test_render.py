@@ -239,6 +239,29 @@ def test_sagittal_frame_shows_labels_gauge_and_inset(induction):
     assert cut_px[0] > 0.02 * full.shape[0] * full.shape[1] and cut_px[1] < cut_px[0] / 20
 
 
+@pytest.mark.parametrize("size", [10, 11, 13, 20, 26, 27])
+def test_text_from_cached_glyphs_is_pillows_own_text(size):
+    """The read-out's strings are composed from glyphs rendered once: the pixels must be
+    those of Pillow drawing the whole string (kerned pairs, overlapping glyphs, fractional
+    advances and both anchors included), and a string drawn twice the same."""
+    from PIL import Image, ImageDraw
+
+    from cervixmj.annotate import _font, _Texts
+
+    font, texts = _font(size), _Texts()
+    lines = render.overlay_lines(simulate(defaults("quarter"), "pin", "quarter"), 1234.5) + [
+        "Dilation  3.42 cm    Effacement  1.23 cm", "AVAWAT Ty, ffi fl (7.1%) -x_y j;q",
+        "Opening 10.00 cm"]
+    for text in lines + lines:
+        for anchor in ("la", "ls"):
+            ours = Image.new("RGB", (800, 3 * size + 8), (20, 30, 40))
+            pillow = ours.copy()
+            ImageDraw.Draw(pillow).text((17, 2 * size), text, font=font, fill=(255, 255, 255),
+                                        anchor=anchor)
+            texts.draw(ours, (17, 2 * size), text, font, (255, 255, 255, 255), anchor)
+            assert np.array_equal(np.asarray(ours), np.asarray(pillow)), (text, anchor)
+
+
 def test_workers_render_the_same_frames_bit_for_bit(induction):
     """A spawned worker (this process only waits) gives the frames of this process."""
     kw = dict(size=(96, 64), camera_name="sagittal", extras=render.Extras())
