@@ -247,9 +247,9 @@ class Annotator:
             draw.text((right, top - 2), "cm", font=self.small, fill=DIM, anchor="rb")
         return [((x0, y0), img.crop((x0, y0, x1 + 1, y1 + 1))) for x0, y0, x1, y1 in boxes]
 
-    def draw(self, frame: np.ndarray, t_s: float, lines: list[str], labels: list[Label],
+    def draw(self, img: Image.Image, t_s: float, lines: list[str], labels: list[Label],
              px_per_cm: float | None) -> np.ndarray:
-        img = Image.fromarray(frame)
+        """The frame ``img`` (RGB, drawn into) with the layers, as an (h, w, 3) array."""
         for corner, layer in self.layers:
             img.paste(layer, corner, layer)
         draw = ImageDraw.Draw(img, "RGBA")

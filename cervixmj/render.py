@@ -31,6 +31,8 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from OpenGL import GL  # (mujoco's own dependency; its platform set when mujoco loaded)
+from PIL import Image
 
 from cervixmj import devices, variants
 from cervixmj.anatomy import OPENING_RGBA, Anatomy, theta_field
@@ -132,14 +134,37 @@ def overlay_lines(run: Trajectory, t: float) -> list[str]:
     return lines
 
 
+#: the colour bytes of an RGBA pixel read as one uint32 (either byte order)
+RGB_BITS = np.array([255, 255, 255, 0], dtype=np.uint8).view(np.uint32)[0]
+
+
 def _backdrop(height: int, width: int) -> np.ndarray:
     """A vertical blue-grey gradient for the empty background (a skybox costs 60 % more
-    render time in software GL); every lit pixel has ambient light, so only the cleared
-    background is exactly black."""
-    top, bottom = np.array([72, 82, 98]), np.array([10, 12, 18])
-    w = np.linspace(0.0, 1.0, height)[:, None, None]
-    return np.ascontiguousarray(np.broadcast_to(((1 - w) * top + w * bottom).astype(np.uint8),
-                                                (height, width, 3)))
+    render time in software GL), as RGBA pixels in OpenGL's row order (bottom row first),
+    one uint32 each; every lit pixel has ambient light, so only the cleared background is
+    exactly black."""
+    top, bottom = np.array([72, 82, 98, 255]), np.array([10, 12, 18, 255])
+    w = np.linspace(1.0, 0.0, height)[:, None, None]
+    rows = ((1 - w) * top + w * bottom).astype(np.uint8)
+    return np.ascontiguousarray(np.broadcast_to(rows, (height, width, 4))).view(np.uint32)[..., 0]
+
+
+def read_rgba(con: mujoco.MjrContext, out: np.ndarray) -> None:
+    """The offscreen buffer into ``out`` ((h, w, 4) uint8, bottom row first), as
+    ``mjr_readPixels`` reads it (multisamples resolved into the second buffer first) but as
+    RGBA, which Mesa copies without converting each pixel; then the buffer is bound again
+    for drawing, as MuJoCo leaves it."""
+    height, width = out.shape[:2]
+    if con.offSamples:
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, con.offFBO)
+        GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, con.offFBO_r)
+        GL.glBlitFramebuffer(0, 0, width, height, 0, 0, width, height, GL.GL_COLOR_BUFFER_BIT,
+                             GL.GL_NEAREST)
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, con.offFBO_r)
+    else:
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, con.offFBO)
+    GL.glReadPixels(0, 0, width, height, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE, out)
+    mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
 
 
 class FrameRenderer:
@@ -195,6 +220,7 @@ class FrameRenderer:
         self.balloon = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "balloon")  # if any
         self.annotator = Annotator(run, size, extras.gauge, extras.inset)
         self.backdrop = _backdrop(height, width)
+        self.rgba = np.empty((height, width, 4), dtype=np.uint8)  # the frame as read back
         self.size = size
 
     def render(self, t: float) -> np.ndarray:
@@ -207,10 +233,13 @@ class FrameRenderer:
         self.anatomy.update(m, d, self.renderer._mjr_context, theta)
         self.renderer.update_scene(d, self.camera_name, self.opt)
         self.device.draw(self.renderer.scene, m, d, self.run.params)
-        image = self.renderer.render()
-        background = (image[..., 0] | image[..., 1] | image[..., 2]) == 0
-        for c in range(3):  # a channel at a time: a (h, w, 3) mask took 5 times as long
-            np.copyto(image[..., c], self.backdrop[..., c], where=background)
+        con = self.renderer._mjr_context
+        mujoco.mjr_render(self.renderer._rect, self.renderer.scene, con)
+        read_rgba(con, self.rgba)
+        pixels = self.rgba.view(np.uint32)[..., 0]
+        np.copyto(pixels, self.backdrop, where=(pixels & RGB_BITS) == 0)
+        # Flipped to the image's row order and the alpha dropped in one copy.
+        image = Image.frombytes("RGB", self.size, self.rgba, "raw", "RGBX", 0, -1)
         labels, scale = self._labels(theta) if self.extras.labels else ([], None)
         return self.annotator.draw(image, t, overlay_lines(self.run, t), labels, scale)
 
