@@ -32,7 +32,10 @@ FORNIX_ATTACH = 0.45  # where the vagina joins the portio, from the external os 
 VAGINA_GAP = 0.45  # vaginal wall radius beyond the portio's
 VAGINA_THICKNESS = 0.12
 VAGINA_DEPTH = 0.7  # upper vagina drawn this far below the external os
-N_FUNNEL, N_CANAL, N_LIP, N_PORTIO, N_UTERUS, N_VAGINA = 6, 4, 9, 6, 10, 14
+# Points along each profile. The funnel, canal, portio, shoulder and the vaginal wall below
+# the fornix are straight in (r, z) at every azimuth, so their ends alone give the same
+# surface (each vertex costs upload time every frame); the curves need more.
+N_FUNNEL, N_CANAL, N_LIP, N_PORTIO, N_UTERUS, N_FORNIX = 2, 2, 9, 2, 10, 10
 N_AZIMUTH = 64  # around the whole canal (a cutaway draws half)
 
 #: rgba of each mesh (the cutaway section is lighter: cut tissue)
@@ -138,20 +141,20 @@ def profiles(sz: Sizes, th: np.ndarray) -> dict[str, np.ndarray]:
     attach = exit_outer + FORNIX_ATTACH * (base - exit_outer)
     wall_r = outer + VAGINA_GAP * R0
     bend = _pair(wall_r, attach[:, 1] - 0.35 * R0)
-    s = _ramp(N_VAGINA - 4)[None, :, None]
+    s = _ramp(N_FORNIX)[None, :, None]
     c1 = attach + R0 * np.array([0.25, 0.45])
     c2 = bend + R0 * np.array([0.0, 0.5])
     fornix = ((1 - s) ** 3 * attach[:, None] + 3 * (1 - s) ** 2 * s * c1[:, None]
               + 3 * (1 - s) * s ** 2 * c2[:, None] + s ** 3 * bend[:, None])
     vagina = np.concatenate(
-        [fornix, _lerp(bend, _pair(wall_r, z_ext - VAGINA_DEPTH * R0), 5)[:, 1:]], axis=1)
+        [fornix, _lerp(bend, _pair(wall_r, z_ext - VAGINA_DEPTH * R0), 2)[:, 1:]], axis=1)
     # (the vaginal wall's tissue lies against the clockwise-turned tangent: outwards)
     return {
         "funnel": _lerp(anchor, tip, N_FUNNEL),
         "canal": _lerp(tip, exit_inner, N_CANAL),
         "lip": lip,
         "portio": _lerp(exit_outer, base, N_PORTIO),
-        "shoulder": _lerp(base, anchor, 3),  # under the uterine wall; closes the tube's top
+        "shoulder": _lerp(base, anchor, 2),  # under the uterine wall; closes the tube's top
         "rim": _lerp(tip, tip - np.array([0.0, RIM_DEPTH_M]), 2),
         "uterus_inner": uterus,
         "uterus_outer": uterus_outer,
