@@ -413,8 +413,25 @@ def finish(layout: Layout, p: Params, scenario: str, log: np.ndarray, end_reason
 def interpolate_qpos(model: mujoco.MjModel, times: np.ndarray, qpos: np.ndarray,
                      t: np.ndarray) -> np.ndarray:
     """Joint positions at times ``t`` from recorded ones: linear in time, free joints'
-    quaternions renormalised (the balloon turns little between records)."""
-    out = np.stack([np.interp(t, times, qpos[:, j]) for j in range(model.nq)], axis=-1)
+    quaternions renormalised (the balloon turns little between records). Every column as
+    ``np.interp`` gives it, to the bit (its formula, its ends), from one search for the
+    interval instead of one per column: a frame of a video asks for one time."""
+    times, qpos = np.asarray(times, dtype=float), np.asarray(qpos, dtype=float)
+    tt = np.asarray(t, dtype=float)
+    flat = tt.reshape(-1)
+    if tt.ndim == 0 and times[0] <= tt < times[-1]:  # one time inside: two rows
+        j = int(np.searchsorted(times, tt, side="right")) - 1
+        out = (qpos[j + 1] - qpos[j]) / (times[j + 1] - times[j]) * (tt - times[j]) + qpos[j]
+    elif len(times) == 1:
+        out = np.repeat(qpos[:1], len(flat), axis=0)
+    else:
+        j = np.clip(np.searchsorted(times, flat, side="right") - 1, 0, len(times) - 2)
+        x0 = times[j][:, None]
+        slope = (qpos[j + 1] - qpos[j]) / (times[j + 1][:, None] - x0)
+        out = slope * (flat[:, None] - x0) + qpos[j]
+        out[flat < times[0]] = qpos[0]
+        out[flat >= times[-1]] = qpos[-1]
+    out = out.reshape(tt.shape + (qpos.shape[1],))
     for j in range(model.njnt):
         if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
             a = model.jnt_qposadr[j] + 3
