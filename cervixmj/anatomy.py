@@ -204,6 +204,19 @@ def _grid_faces(n_phi: int, n_s: int, wrap: bool, flip: bool) -> np.ndarray:
     return tri[:, ::-1] if flip else tri
 
 
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """The meshes' surfaces side by side in one grid: their (profile, flipped) in order,
+    each mesh's (name, column ranges, faces), each profile's first and last column, and
+    the sign of each column's normals."""
+
+    parts: list[tuple[str, bool]]
+    meshes: list[tuple[str, list[tuple[int, int]], np.ndarray]]
+    first: np.ndarray
+    last: np.ndarray
+    sign: np.ndarray
+
+
 class Anatomy:
     """The anatomy's meshes in one scene: their fixed topology, and their vertices at any
     pose of the arms. ``facing`` (rad): the azimuth a cutaway camera looks from, whose half
@@ -230,6 +243,7 @@ class Anatomy:
         self.wrap = facing is None
         self._ids: dict[str, tuple[int, int, int, int]] = {}
         self._last: tuple[tuple, dict[str, np.ndarray] | None] = ((), None)
+        self._layouts: dict[bool, _Layout] = {}
 
     # -- geometry --------------------------------------------------------------------------
     def surfaces(self, theta: Sequence[float], moving_only: bool = False
@@ -240,31 +254,58 @@ class Anatomy:
         th = theta_field(theta, self.phi, self.first_azimuth)
         prof = profiles(self.sizes, th)
         self._last = (tuple(theta), prof)  # (the labels' landmarks lie on a cut: reused)
-        cos, sin = np.cos(self.phi)[:, None], np.sin(self.phi)[:, None]
+        layout = self._layout(prof, moving_only)
+        # Every surface's profile side by side: one revolve and one normal computation for
+        # all of them (a frame's arrays are small; numpy's per-call cost is most of it).
+        grid = np.concatenate([prof[key] for key, _ in layout.parts], axis=1)
+        pts = _revolved(grid, np.cos(self.phi)[:, None], np.sin(self.phi)[:, None])
+        norms = self._normals(pts, layout)
         out = {}
-        for name, parts in self.meshes.items():
-            if moving_only and name in STATIC:
-                continue
-            verts, norms, faces, base = [], [], [], 0
-            for key, flip in parts:
-                curve = prof[key]
-                pts = _revolved(curve, cos, sin)
-                verts.append(pts.reshape(-1, 3))
-                norms.append(self._normals(pts, flip).reshape(-1, 3))
-                faces.append(base + _grid_faces(*curve.shape[:2], self.wrap, flip))
-                base += curve.shape[0] * curve.shape[1]
-            out[name] = (np.concatenate(verts), np.concatenate(norms), np.concatenate(faces))
+        for name, columns, faces in layout.meshes:
+            out[name] = (np.concatenate([pts[:, a:b].reshape(-1, 3) for a, b in columns]),
+                         np.concatenate([norms[:, a:b].reshape(-1, 3) for a, b in columns]),
+                         faces)
         if self.sectioned:
             out.update(self._sections(prof, moving_only))
         return out
 
-    def _normals(self, pts: np.ndarray, flip: bool) -> np.ndarray:
-        """Smooth normals of a revolved grid (azimuth x along the profile x 3)."""
+    def _layout(self, prof: dict[str, np.ndarray], moving_only: bool) -> _Layout:
+        """Where each surface lies in the side-by-side grid, and each mesh's faces (its
+        topology never changes: made once)."""
+        if moving_only not in self._layouts:
+            parts, meshes, column = [], [], 0
+            for name, surfaces in self.meshes.items():
+                if moving_only and name in STATIC:
+                    continue
+                columns, faces, base = [], [], 0
+                for key, flip in surfaces:
+                    n_phi, n_s = prof[key].shape[:2]
+                    parts.append((key, flip))
+                    columns.append((column, column + n_s))
+                    faces.append(base + _grid_faces(n_phi, n_s, self.wrap, flip))
+                    column, base = column + n_s, base + n_phi * n_s
+                faces = np.concatenate(faces)
+                faces.flags.writeable = False
+                meshes.append((name, columns, faces))
+            spans = [c for _, columns, _ in meshes for c in columns]
+            sign = np.concatenate([np.full(b - a, -1.0 if flip else 1.0)
+                                   for (a, b), (_, flip) in zip(spans, parts)])
+            self._layouts[moving_only] = _Layout(
+                parts, meshes, np.array([a for a, _ in spans]), np.array([b - 1 for _, b in spans]),
+                sign[None, :, None])
+        return self._layouts[moving_only]
+
+    def _normals(self, pts: np.ndarray, layout: _Layout) -> np.ndarray:
+        """Smooth normals of the revolved grids side by side (azimuth x along the profiles
+        x 3), each surface's own: differences along a profile stop at its ends."""
         if self.wrap:
             d_phi = np.roll(pts, -1, axis=0) - np.roll(pts, 1, axis=0)
         else:
             d_phi = _difference(pts, 0)
         a, b = d_phi, _difference(pts, 1)
+        first, last = layout.first, layout.last
+        b[:, first] = pts[:, first + 1] - pts[:, first]  # one-sided at each profile's ends
+        b[:, last] = pts[:, last] - pts[:, last - 1]
         n = np.empty_like(pts)  # a x b, written out: np.cross costs more on small grids
         n[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
         n[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
@@ -272,7 +313,7 @@ class Anatomy:
         length = np.sqrt(np.einsum("...i,...i->...", n, n))[..., None]
         # where the profile has no length (a canal effaced away) any unit normal will do
         n = np.where(length > 1e-12, n / np.maximum(length, 1e-300), np.array([0.0, 0.0, 1.0]))
-        return -n if flip else n
+        return n * layout.sign  # (flipped surfaces' normals turned to face out)
 
     def _sections(self, prof: dict[str, np.ndarray], moving_only: bool
                   ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
