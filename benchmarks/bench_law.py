@@ -1,10 +1,11 @@
-"""Does the rate-feedback law's scalar path pay? The same induction with one e solved in
-plain floats and with the vectorised solver, in turns, in one process.
+"""Do the rate-feedback law's single-induction paths pay? The same induction with its e
+solved by them (one e in plain floats; one induction's coupled arms without the batch's
+masks) and by the vectorised solver, in turns, in one process.
 
     .venv/bin/python benchmarks/bench_law.py [--repeats 9]
 
-Both run the same iteration (tests/test_sweep.py holds their results bit-identical); only
-numpy's per-call overhead on 1 x 1 arrays differs. Prints the median loop time of each and
+Both run the same iteration (tests/test_controller.py holds their results bit-identical);
+only numpy's per-call overhead on small arrays differs. Prints the median loop time of each and
 the ratio.
 """
 
@@ -19,7 +20,8 @@ from cervixmj.params import defaults
 
 CASES = {"quarter, pin, 7 h": (defaults("quarter"), "pin", "quarter"),
          "quarter, both, 7 h": (defaults("quarter"), "both", "quarter"),
-         "full, shared controller, 30 mL": (defaults("full").replace(controller="shared"), "pin", "full")}
+         "full, shared controller, 30 mL": (defaults("full").replace(controller="shared"), "pin", "full"),
+         "full, per-arm controller, 30 mL": (defaults("full"), "pin", "full")}
 
 
 def main() -> None:
@@ -27,7 +29,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=9)
     args = ap.parse_args()
     print(f"simulation loop, median of {args.repeats} runs each, taken in turns")
-    print("| case | scalar path [ms] | vectorised [ms] | vectorised / scalar |")
+    print("| case | single-induction path [ms] | vectorised [ms] | vectorised / single |")
     print("|---|---|---|---|")
     for name, (p, scenario, model) in CASES.items():
         times: dict[bool, list[float]] = {True: [], False: []}

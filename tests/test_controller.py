@@ -134,10 +134,12 @@ def test_law_solves_a_smooth_root_without_counting_a_jump():
 
 
 @pytest.mark.parametrize("model,changes", [("quarter", {"max_time_h": 3.0}),
-                                           ("full", {"controller": "shared", "max_time_h": 3.0})])
+                                           ("full", {"controller": "shared", "max_time_h": 3.0}),
+                                           ("full", {"max_time_h": 3.0})])
 def test_scalar_path_is_the_vectorised_iteration_bit_for_bit(monkeypatch, model, changes):
-    """One e of one induction runs in plain floats (benchmarks/bench_law.py: 2-4x faster);
-    it must be the same iteration, not an approximation of it."""
+    """One e of one induction runs in plain floats, and one induction's coupled arms without
+    the batch's masks (benchmarks/bench_law.py: faster); each must be the same iteration,
+    not an approximation of it."""
     p = defaults(model).replace(**changes)
     fast = simulate(p, "both", model)
     monkeypatch.setattr(ImplicitLaw, "scalar_path", False)

@@ -51,7 +51,8 @@ class ImplicitLaw:
     that, so K is off by at most gain x tol (1e-6 cm/h: 2e-5 N m/rad for the pin gain).
     """
 
-    #: one e of one induction in plain floats (same iteration; benchmarks/bench_law.py)
+    #: one induction alone: one e in plain floats, coupled arms without the batch's masks
+    #: (the same iteration, bit for bit; benchmarks/bench_law.py)
     scalar_path = True
 
     def __init__(self, n: int, nsim: int = 1, tol_cm_per_h: float = 1e-6, max_iter: int = 100,
@@ -94,6 +95,8 @@ class ImplicitLaw:
         """
         if self.scalar_path and self.nsim == 1 and self.n == 1:
             return self._solve_one(probe, float(np.asarray(desired_cm_per_h).ravel()[0]))
+        if self.scalar_path and self.nsim == 1 and (ids is None or ids.all()):
+            return self._solve_arms(probe, np.asarray(desired_cm_per_h, dtype=float).reshape(-1, 1))
         ids = np.ones(self.nsim, dtype=bool) if ids is None else ids.copy()
         desired = np.asarray(desired_cm_per_h, dtype=float).reshape(-1, 1)  # broadcasts over arms
         lo = np.full((self.nsim, self.n), -np.inf)  # largest e seen with g > 0
@@ -168,6 +171,41 @@ class ImplicitLaw:
         done = ids & ~active
         self.e_before[done], self.e[done] = self.e[done], e[done]
         return e, active
+
+    def _solve_arms(self, probe, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The coupled arms' Newton-Broyden for one induction, as :meth:`solve` runs it when
+        every mask is one True: the same operations on the same (1, n) arrays, in the same
+        order (so the same numbers to the bit), without the masks' bookkeeping, which was
+        most of a full-model step's law time."""
+        ids = np.ones(1, dtype=bool)
+        e = np.maximum(2.0 * self.e - self.e_before, 0.0)
+        g = self._residual(probe, e, ids, desired)
+        for it in range(self.max_iter):
+            clamped = (e == 0.0) & (g < 0.0)
+            if ((np.abs(g) <= self.tol) | clamped).all():
+                self.e_before[...], self.e[...] = self.e, e
+                return e, np.zeros(1, dtype=bool)
+            if not self.have_jac[0] or (it and it % self.refresh_after == 0):
+                self._measure_jacobian(probe, e, g, ids, desired)
+                g = self._residual(probe, e, ids, desired)
+            jac, rhs, fixed = self.jac.copy(), -g, clamped
+            if fixed.any():  # clamped arms: identity rows and no step
+                jac[fixed] = 0.0
+                jac.transpose(0, 2, 1)[fixed] = 0.0
+                jac[fixed, np.nonzero(fixed)[1]] = 1.0
+                rhs[fixed] = 0.0
+            e_new = np.maximum(e + np.linalg.solve(jac, rhs[..., None])[..., 0], 0.0)
+            g_new = self._residual(probe, e_new, ids, desired)
+            de, dg = e_new - e, g_new - g
+            dede = np.einsum("si,si->s", de, de)
+            if dede[0] > 1e-30:  # Broyden's rank-one update, kept while g decreases in e
+                old = self.jac
+                upd = old + np.einsum("si,sj->sij", dg - np.einsum("sij,sj->si", old, de),
+                                      de) / dede[:, None, None]
+                if (np.diagonal(upd, axis1=1, axis2=2) < 0.0).all():
+                    self.jac = upd
+            e, g = e_new, g_new
+        return e, np.ones(1, dtype=bool)
 
     def _solve_one(self, probe, desired: float) -> tuple[np.ndarray, np.ndarray]:
         """The same iteration for one e of one induction in plain floats (the quarter model
