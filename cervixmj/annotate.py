@@ -38,7 +38,8 @@ class _Glyphs:
     FreeType renderer composites them: pen positions in 1/64 pixel (advances plus the
     font's kerning) rounded to the pixel, each glyph blended *over* those before it. The
     read-out's strings change every frame; FreeType took about a millisecond for each of
-    them, this a tenth of that, for the same pixels (tests/test_annotate.py)."""
+    them, this a tenth of that, for the same pixels
+    (tests/test_render.py)."""
 
     def __init__(self, font: ImageFont.FreeTypeFont):
         self.font = font
@@ -46,7 +47,7 @@ class _Glyphs:
         self._steps: dict[str, int] = {}  # pen advance (1/64 px) from a pair's first to second
         self._words: dict[tuple[str, int], tuple[np.ndarray, int, int]] = {}
         # How far the baseline lies below the top anchor ("la") of a line.
-        self.ascent = font.getbbox("H", anchor="ls")[1] * -1 + font.getbbox("H", anchor="la")[1]
+        self.ascent = font.getbbox("H", anchor="la")[1] - font.getbbox("H", anchor="ls")[1]
 
     def _length64(self, text: str) -> int:
         return round(self.font.getlength(text) * 64)
