@@ -56,7 +56,7 @@ def test_induction_squeezes_it_through_before_full_dilation_and_converges():
     """A whole induction on the defaults (30 mL, rate feedback, 0.5 kg, 10 s steps split near
     the os), and again at 5 s: it leaves through a lumen narrower than its 3.86 cm, at about
     the narrowest width it was squeezed to, holding its water; halving the step moves the
-    expulsion time by less than 1 % (measured -0.24 %)."""
+    expulsion time by less than 1 % (measured -0.22 %)."""
     runs = [simulate(params(timestep_s=h), "pin", "full") for h in (10.0, 5.0)]
     for r in runs:
         s = r.summary
