@@ -29,6 +29,26 @@ def _shut(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return finite & (np.where(finite, hi - lo, np.inf) <= 1e-12 * (1.0 + np.abs(np.where(finite, hi, 0.0))))
 
 
+def _newton_step(jac: np.ndarray, e: np.ndarray, g: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """The next e of each induction (rows) from Newton on its free arms: the clamped arms
+    (``fixed``) get identity rows and no step; e stays >= 0."""
+    jac, rhs = jac.copy(), -g
+    if fixed.any():
+        jac[fixed] = 0.0
+        jac.transpose(0, 2, 1)[fixed] = 0.0
+        jac[fixed, np.nonzero(fixed)[1]] = 1.0
+        rhs[fixed] = 0.0
+    return np.maximum(e + np.linalg.solve(jac, rhs[..., None])[..., 0], 0.0)
+
+
+def _broyden(jac: np.ndarray, de: np.ndarray, dg: np.ndarray, dede: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Broyden's rank-one update of each induction's Jacobian, and whether to keep it (while
+    it says g decreases in each e)."""
+    upd = jac + np.einsum("si,sj->sij", dg - np.einsum("sij,sj->si", jac, de), de) / dede[:, None, None]
+    return upd, (np.diagonal(upd, axis1=1, axis2=2) < 0.0).all(axis=1)
+
+
 class ImplicitLaw:
     """Evaluates the law at the *end* of each step: e = max(r(e) - r_d, 0) with r(e) the rates
     the step produces when the springs are set from e; one e per controlled arm, for each of
@@ -138,15 +158,8 @@ class ImplicitLaw:
                 outside = both & ~((step > a_lo) & (step < a_hi))
                 middle = 0.5 * (np.where(both, a_lo, 0.0) + np.where(both, a_hi, 0.0))
                 step = np.where(_shut(a_lo, a_hi), a_hi, np.where(outside, middle, step))
-            else:  # Newton on the free arms: clamped arms get identity rows and no step
-                jac = self.jac[active].copy()
-                rhs = -g[active]
-                fixed = clamped[active]
-                jac[fixed] = 0.0
-                jac.transpose(0, 2, 1)[fixed] = 0.0
-                jac[fixed, np.nonzero(fixed)[1]] = 1.0
-                rhs[fixed] = 0.0
-                step = np.maximum(e[active] + np.linalg.solve(jac, rhs[..., None])[..., 0], 0.0)
+            else:
+                step = _newton_step(self.jac[active], e[active], g[active], clamped[active])
             e_new[active] = step
             g_new = g.copy()
             g_new[active] = self._residual(probe, e_new, active, desired)[active]
@@ -162,10 +175,7 @@ class ImplicitLaw:
                 dede = np.einsum("si,si->s", de, de)
                 moved = dede > 1e-30
                 if moved.any():
-                    old = self.jac[active][moved]
-                    upd = old + np.einsum("si,sj->sij", dg[moved] - np.einsum("sij,sj->si", old, de[moved]),
-                                          de[moved]) / dede[moved, None, None]
-                    keep = (np.diagonal(upd, axis1=1, axis2=2) < 0.0).all(axis=1)  # g decreases in e
+                    upd, keep = _broyden(self.jac[active][moved], de[moved], dg[moved], dede[moved])
                     self.jac[rows[moved][keep]] = upd[keep]
             e, g = e_new, g_new
         done = ids & ~active
@@ -188,21 +198,13 @@ class ImplicitLaw:
             if not self.have_jac[0] or (it and it % self.refresh_after == 0):
                 self._measure_jacobian(probe, e, g, ids, desired)
                 g = self._residual(probe, e, ids, desired)
-            jac, rhs, fixed = self.jac.copy(), -g, clamped
-            if fixed.any():  # clamped arms: identity rows and no step
-                jac[fixed] = 0.0
-                jac.transpose(0, 2, 1)[fixed] = 0.0
-                jac[fixed, np.nonzero(fixed)[1]] = 1.0
-                rhs[fixed] = 0.0
-            e_new = np.maximum(e + np.linalg.solve(jac, rhs[..., None])[..., 0], 0.0)
+            e_new = _newton_step(self.jac, e, g, clamped)
             g_new = self._residual(probe, e_new, ids, desired)
             de, dg = e_new - e, g_new - g
             dede = np.einsum("si,si->s", de, de)
-            if dede[0] > 1e-30:  # Broyden's rank-one update, kept while g decreases in e
-                old = self.jac
-                upd = old + np.einsum("si,sj->sij", dg - np.einsum("sij,sj->si", old, de),
-                                      de) / dede[:, None, None]
-                if (np.diagonal(upd, axis1=1, axis2=2) < 0.0).all():
+            if dede[0] > 1e-30:
+                upd, keep = _broyden(self.jac, de, dg, dede)
+                if keep[0]:
                     self.jac = upd
             e, g = e_new, g_new
         return e, np.ones(1, dtype=bool)
