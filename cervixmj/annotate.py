@@ -142,19 +142,20 @@ class _Texts:
         """The string's mask and its top-left corner relative to the anchor point."""
         key = (text, id(font), anchor)
         hit = self._masks.get(key)
-        if hit is None and anchor in ("la", "ls"):
+        if hit is not None:
+            return hit
+        if anchor in ("la", "ls"):  # (the read-out's: from cached glyphs)
             if id(font) not in self._glyphs:
                 self._glyphs[id(font)] = _Glyphs(font)
-            if len(self._masks) >= self.LIMIT:
-                self._masks.clear()
-            hit = self._masks[key] = self._glyphs[id(font)].mask(text, anchor == "la")
-        elif hit is None:
+            hit = self._glyphs[id(font)].mask(text, anchor == "la")
+        else:
             left, top, right, bottom = font.getbbox(text, anchor=anchor)
             im = Image.new("L", (max(int(right - left), 1), max(int(bottom - top), 1)))
             ImageDraw.Draw(im).text((-left, -top), text, font=font, fill=255, anchor=anchor)
-            if len(self._masks) >= self.LIMIT:
-                self._masks.clear()
-            hit = self._masks[key] = (im, int(left), int(top))
+            hit = (im, int(left), int(top))
+        if len(self._masks) >= self.LIMIT:
+            self._masks.clear()
+        self._masks[key] = hit
         return hit
 
     def draw(self, img: Image.Image, xy: tuple[float, float], text: str,
