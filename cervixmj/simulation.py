@@ -419,10 +419,7 @@ def interpolate_qpos(model: mujoco.MjModel, times: np.ndarray, qpos: np.ndarray,
     times, qpos = np.asarray(times, dtype=float), np.asarray(qpos, dtype=float)
     tt = np.asarray(t, dtype=float)
     flat = tt.reshape(-1)
-    if tt.ndim == 0 and times[0] <= tt < times[-1]:  # one time inside: two rows
-        j = int(np.searchsorted(times, tt, side="right")) - 1
-        out = (qpos[j + 1] - qpos[j]) / (times[j + 1] - times[j]) * (tt - times[j]) + qpos[j]
-    elif len(times) == 1:
+    if len(times) == 1:
         out = np.repeat(qpos[:1], len(flat), axis=0)
     else:
         j = np.clip(np.searchsorted(times, flat, side="right") - 1, 0, len(times) - 2)
