@@ -10,8 +10,10 @@ steps the same arithmetic in both, so its result does not depend on the engine
 (tests/test_sweep.py holds them bit-identical).
 
 ``substeps[i]`` splits induction i's step into that many MuJoCo steps of timestep / substeps
-(the loop raises it for a step a device cannot take whole, docs/numerics.md); with 1, the
-default, a step is one ``mj_step`` at the model's own timestep.
+(the loop raises it for a step a device cannot take whole, docs/numerics.md); ``step`` then
+takes one of them, from the saved state, because the tissue law solves each substep
+(``mark`` keeps the state the split step started from, ``rewind`` goes back to it). With 1,
+the default, a step is one ``mj_step`` at the model's own timestep.
 """
 
 from __future__ import annotations
@@ -39,9 +41,19 @@ class Single:
         self.timestep = self.model.opt.timestep
         self.substeps = np.ones(1, dtype=int)
         self.steps = np.zeros(1, dtype=int)  # MuJoCo steps taken, probes and substeps included
+        self._start = self._saved.copy()
 
     def save(self, ids: np.ndarray) -> None:
         mujoco.mj_getState(self.model, self.data, self._saved, _STATE)
+
+    def mark(self, ids: np.ndarray) -> None:
+        """Remember the saved state as the start of a step taken in law steps."""
+        self._start[:] = self._saved
+
+    def rewind(self, ids: np.ndarray) -> None:
+        """Back to the marked state, saved again."""
+        self._saved[:] = self._start
+        mujoco.mj_setState(self.model, self.data, self._saved, _STATE)
 
     def step(self, ids: np.ndarray) -> None:
         mujoco.mj_setState(self.model, self.data, self._saved, _STATE)
@@ -50,18 +62,9 @@ class Single:
             mujoco.mj_step(self.model, self.data)
         else:
             self.model.opt.timestep = self.timestep / m
-            mujoco.mj_step(self.model, self.data, nstep=m)
+            mujoco.mj_step(self.model, self.data)
             self.model.opt.timestep = self.timestep
-        self.steps[0] += m
-
-    def substep(self, i: int, first: bool) -> None:
-        """One substep of induction ``i``'s split step (from the saved state if ``first``):
-        to find the substep in which an event happened."""
-        if first:
-            mujoco.mj_setState(self.model, self.data, self._saved, _STATE)
-        self.model.opt.timestep = self.timestep / int(self.substeps[0])
-        mujoco.mj_step(self.model, self.data)
-        self.model.opt.timestep = self.timestep
+        self.steps[0] += 1
 
     def set_stiffness(self, joints: np.ndarray, values: np.ndarray, ids: np.ndarray) -> None:
         self._stiffness[joints] = values[0]
@@ -91,9 +94,17 @@ class Batched:
         self.timestep = np.array([m.opt.timestep for m in models])
         self.substeps = np.ones(self.nsim, dtype=int)
         self.steps = np.zeros(self.nsim, dtype=int)  # MuJoCo steps per induction, probes included
+        self._start = self._saved.copy()
 
     def save(self, ids: np.ndarray) -> None:
         self._saved[ids] = self.batch.state[ids]
+
+    def mark(self, ids: np.ndarray) -> None:
+        self._start[ids] = self._saved[ids]
+
+    def rewind(self, ids: np.ndarray) -> None:
+        self._saved[ids] = self._start[ids]
+        self.batch.state[ids] = self._saved[ids]
 
     def step(self, ids: np.ndarray) -> None:
         state = self.batch.state
@@ -104,18 +115,9 @@ class Batched:
         for m in np.unique(self.substeps[ids & ~whole]):
             group = ids & (self.substeps == m)
             self._split_timestep(group, int(m))
-            self.batch.step(group, nstep=int(m))
+            self.batch.step(group)
             self._split_timestep(group, 1)
-        self.steps[ids] += self.substeps[ids]
-
-    def substep(self, i: int, first: bool) -> None:
-        only = np.zeros(self.nsim, dtype=bool)
-        only[i] = True
-        if first:
-            self.batch.state[only] = self._saved[only]
-        self._split_timestep(only, int(self.substeps[i]))
-        self.batch.step(only)
-        self._split_timestep(only, 1)
+        self.steps[ids] += 1
 
     def _split_timestep(self, group: np.ndarray, m: int) -> None:
         """The inductions ``group`` step at their timestep / m (m = 1: their own again)."""

@@ -27,3 +27,13 @@ def eq4_residual(theta_r1: float, theta_r2: float, s_p1: float, s_p2: float,
         -s1 * s_init - s1 * l - s_p1 * s2 + c1 * s_p2,
         s1 * c2 + c1 * s2,
     ])
+
+
+def os_lumen_radius(s_p1: float | np.ndarray, l: float, s_init: float, rim: float
+                    ) -> float | np.ndarray:
+    """The narrowest radius at the os of the full model, whose os edge is a rim of radius
+    ``rim`` tangent to the link line at the tip (models/cervix_full.xml): the rim reaches
+    rim (1 - sin theta) inside the opening radius s_p1 (0 with the canal upright, 0.01 cm
+    at a 3.86 cm opening with the 0.5 cm rim)."""
+    cos_theta = 1.0 - (np.asarray(s_p1) - s_init) / l
+    return s_p1 - rim * (1.0 - np.sqrt(np.clip(1.0 - cos_theta**2, 0.0, 1.0)))

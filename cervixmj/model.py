@@ -22,8 +22,10 @@ _PACKAGE_MODELS = Path(__file__).resolve().parent / "models"  # wheel installs
 _REPO_MODELS = Path(__file__).resolve().parent.parent / "models"  # source checkouts
 MODELS_DIR = _PACKAGE_MODELS if _PACKAGE_MODELS.is_dir() else _REPO_MODELS
 #: the full model's lower uterine segment plates, from the horizontal (cervix_full.xml);
-#: the variant places them (variants.py), a balloon's fit check needs their room
-UTERUS_INCLINE_DEG = 60.0
+#: the variant places them (variants.py), a balloon's fit check needs their room. 75: on
+#: 60-degree plates the wedge of pull and weight (5.7 N) narrowed an 80 mL deformable
+#: balloon only to 4.68 cm, and the 4.5 cm anchor ring held it (docs/full-model.md)
+UTERUS_INCLINE_DEG = 75.0
 
 
 @dataclasses.dataclass(frozen=True)

@@ -165,6 +165,35 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h  # every induction's, as it stands now
         return rates[0]
 
+    substep_k = np.zeros((nsim, int(finest.max()), layout.n_arms, 2)) if binding.refines else None
+
+    def take(sel: np.ndarray, t: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The step ending at ``t`` of the inductions ``sel``: one law step, or for a split
+        step engine.substeps[i] steps of timestep / substeps, each solved by the law (whose
+        springs ``substep_k`` keeps). A law that saw only the whole step's end would miss
+        what happens inside it: a balloon dropping through a ring and pushing the arms open,
+        then coming to rest (docs/numerics.md, "Substeps")."""
+        m = engine.substeps
+        if (m[sel] == 1).all():
+            return law.springs(t, desired, probe, sel)
+        engine.rewind(sel)
+        top = int(m[sel].max())
+        every = np.where(sel, top // np.minimum(m, top), 1)
+        k = np.zeros((nsim, layout.n_arms, 2))
+        failed = np.zeros(nsim, dtype=bool)
+        active = sel.copy()
+        for j in range(1, top + 1):
+            due = active & (j % every == 0)
+            if not due.any():
+                continue
+            tc = t - h + j * h / top
+            engine.save(due)
+            kc, fc = law.springs(tc, law.desired_cm_per_h(tc), probe, due)
+            k[due], failed[due] = kc[due], fc[due]
+            substep_k[due, j // every[due] - 1] = kc[due]
+            active &= ~fc
+        return k, failed
+
     def record(n: int, ok: np.ndarray, t: np.ndarray, desired: np.ndarray, k: np.ndarray,
                only: slice = slice(None)) -> None:
         """Row n of every induction's log (or of the inductions ``only``); only those in
@@ -184,9 +213,11 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         """End induction i's split step at the substep in which ``event`` happened, so that
         its last row is the state then (not the arms' recoil in the rest of the step)."""
         m = int(engine.substeps[i])
-        states = []
-        for j in range(1, m + 1):
-            engine.substep(i, first=j == 1)
+        states, only = [], np.arange(nsim) == i
+        for j in range(1, m + 1):  # again from the step's start, with each substep's springs
+            engine.set_stiffness(joints, substep_k[:, j - 1], only)
+            engine.rewind(only) if j == 1 else engine.save(only)
+            engine.step(only)
             states.append(binding.state(engine.qpos[i:i + 1], engine.sensordata[i:i + 1])[0])
             if binding.check(states[-1], float(t[i]), params[i]) == event:
                 break
@@ -229,10 +260,12 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         engine.save(ids)
         desired = desired_steps[n]
         memory = law.snapshot() if binding.refines else None
-        k, failed = law.springs(t, desired, probe, ids)
+        if binding.refines:
+            engine.mark(ids)
+        k, failed = take(ids, t, desired)
         if binding.refines:
             k, failed = split_steps(engine, law, binding, rows[:, n - 1, b_dev], ids & ~failed,
-                                    finest, (t, desired, probe), memory, k, failed)
+                                    finest, (t, desired, take), memory, k, failed)
         record(n, ids & ~failed, t, desired, k)
         split += engine.substeps > 1
         if on_time is not None and n % 500 == 0:
@@ -275,16 +308,16 @@ def split_steps(engine, law: laws.LawRun, binding: devices.Binding, before: np.n
                 ids: np.ndarray, finest: np.ndarray, step: tuple, memory: object, k: np.ndarray,
                 failed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Take again, in twice as many substeps, the steps the device says it could not take
-    whole, until it can or the substeps reach ``finest``; the law solves each again from
-    its state before the step, so the controller sees one step as before. Returns the
-    springs and failures of the steps finally taken."""
-    t, desired, probe = step
+    whole, until it can or the substeps reach ``finest``; the law solves each substep, from
+    its state before the step. Returns the springs and failures of the steps finally taken
+    (those of their last substep)."""
+    t, desired, take = step
     redo = ids & binding.refine(before, binding.state(engine.qpos, engine.sensordata),
                                 engine.substeps) & (engine.substeps < finest)
     while redo.any():
         law.retry(memory, redo)
         engine.substeps[redo] *= 2
-        k_again, failed_again = law.springs(t, desired, probe, redo)
+        k_again, failed_again = take(redo, t, desired)
         k, failed = np.where(redo[:, None, None], k_again, k), np.where(redo, failed_again, failed)
         after = binding.state(engine.qpos, engine.sensordata)
         redo = redo & ~failed & binding.refine(before, after, engine.substeps) & (engine.substeps < finest)

@@ -128,8 +128,8 @@ REGISTRY: dict[str, Variant] = {
         parameters=(
             param("cervix_length_cm", 2.25, "cm", "canal length: the balloon is expelled once its "
                   "centre passes this depth", Bounds(0.1, 10.0), "full"),
-            param("arm_radius_cm", 0.1, "cm", "half-thickness of each arm's contact plate (the "
-                  "canal wall)", Bounds(0.01, 1.0), "full"),
+            param("arm_radius_cm", 0.5, "cm", "half-thickness of each arm's contact plate (the "
+                  "canal wall) and radius of its rounded os edge", Bounds(0.01, 1.0), "full"),
         )),
 }
 

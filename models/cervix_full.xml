@@ -59,9 +59,11 @@
         os, 1.1 l wide on each side, so that the four plates overlap at the corners and form
         a closed (square) funnel: with four bare links a balloon slips sideways between them
         (docs/full-model.md). Its inner face lies on the link line (the paper's canal
-        surface), its 2 mm thickness (2 arm_radius_cm) outside the lumen, so that the
+        surface), its 1 cm thickness (2 arm_radius_cm) outside the lumen, so that the
         dilation is the lumen a device meets. The os edge is a capsule "rim" of the plate's
-        radius along the plate's tip: box edges give contact normals tens of degrees off.
+        radius (5 mm) along the plate's tip: box edges give contact normals tens of degrees
+        off, and on a 1 mm rim a deformable balloon's mesh hung by its vertices, so that
+        when it left depended on the timestep (docs/full-model.md).
         Plates and rims collide only with a device's geoms (bit 2), never with each other.
         friction 0: the device alone sets the pair's coefficient (MuJoCo takes the larger of
         the two geoms'). solimp 0.9999: nearly hard, mixed with the balloon's own.
@@ -71,10 +73,12 @@
     </default>
     <default class="uterus">
       <!--
-        The lower uterine segment around the balloon: four static plates rising at 60
+        The lower uterine segment around the balloon: four static plates rising at 75
         degrees from the anchor ring, 8 cm long. Without them an off-axis pull slides the
-        balloon sideways off the closed os (the arms are flat at the start). 60 degrees
-        leaves room for any balloon up to 1.73 l in radius (200 mL: 3.63 cm < 3.9 cm).
+        balloon sideways off the closed os (the arms are flat at the start). 75 degrees
+        leaves room for any balloon up to 1.30 l in radius (105 mL); at 60 degrees the wedge
+        of the default pull narrowed an 80 mL deformable balloon only to 4.68 cm, and the
+        4.5 cm anchor ring held it for good (docs/full-model.md).
       -->
       <geom type="box" size="0.04 0.08 0.001" contype="2" conaffinity="0" condim="1"
             friction="0 0 0" solref="0.001 1" solimp="0.9999 0.9999 0.001"
@@ -108,7 +112,7 @@
     -->
     <replicate count="4" euler="0 0 90" sep="_">
       <!-- Lower uterine segment above the arm (static): see class "uterus". -->
-      <geom name="uterus" class="uterus" pos="0.043366 0 0.034141" euler="0 -60 0"/>
+      <geom name="uterus" class="uterus" pos="0.0338187 0 0.0383782" euler="0 -75 0"/>
       <!-- R1: the anchor at radius l + s_init (Eq. 4); link of length l = 2.25 cm. -->
       <body name="arm" pos="0.0225 0 0">
         <geom name="anchor" class="visual" type="sphere" size="0.002" material="anchor"/>
@@ -117,9 +121,9 @@
         <inertial pos="-0.01125 0 0" mass="0.00675" diaginertia="2.84766e-10 2.84766e-7 2.84766e-7"/>
         <geom name="link" class="visual" type="capsule" fromto="0 0 0 -0.0225 0 0" size="0.002"
               material="tissue"/>
-        <geom name="wall" class="wall" pos="-0.01125 0 -0.001" size="0.01125 0.02475 0.001"/>
-        <geom name="rim" class="wall" type="capsule" fromto="-0.0225 -0.02475 -0.001 -0.0225 0.02475 -0.001"
-              size="0.001"/>
+        <geom name="wall" class="wall" pos="-0.01125 0 -0.005" size="0.01125 0.02475 0.005"/>
+        <geom name="rim" class="wall" type="capsule" fromto="-0.0225 -0.02475 -0.005 -0.0225 0.02475 -0.005"
+              size="0.005"/>
         <site name="arm_tip" pos="-0.0225 0 0" size="0.001"/>
       </body>
       <!-- P1, P2, R2: massless in Eq. 5; 1 mg placeholders whose weight gravcomp removes. -->

@@ -39,8 +39,10 @@ def test_parameters_refuse_what_cannot_work():
     with pytest.raises(ParameterError, match="balloon_membrane_stiffness_N_per_m"):
         params(balloon_membrane_stiffness_N_per_m=0.0)
     with pytest.raises(ParameterError, match=r"balloon_fill_ml = 200.*lower uterine segment"):
-        params(balloon_fill_ml=200.0, wall_thickness_cm=1.5)
-    params(balloon_fill_ml=200.0)  # 3.63 cm radius < 1.73 x 2.25 cm
+        params(balloon_fill_ml=200.0)  # 3.63 cm radius > 1.30 x 2.25 cm
+    with pytest.raises(ParameterError, match=r"balloon_fill_ml = 100.*lower uterine segment"):
+        params(balloon_fill_ml=100.0, wall_thickness_cm=1.5)
+    params(balloon_fill_ml=100.0)  # 2.88 cm radius < 2.93 cm
 
 
 def test_volume_polynomial_holds_the_spheroid_volume():
@@ -52,24 +54,44 @@ def test_volume_polynomial_holds_the_spheroid_volume():
     assert np.abs(s_a**2 * s_c - 1.0).max() < 0.007
 
 
-def test_induction_squeezes_it_through_before_full_dilation_and_converges():
-    """A whole induction on the defaults (30 mL, rate feedback, 0.5 kg, 10 s steps split near
-    the os), and again at 5 s: it leaves through a lumen narrower than its 3.86 cm, at about
-    the narrowest width it was squeezed to, holding its water; halving the step moves the
-    expulsion time by less than 1 % (measured -0.22 %)."""
-    runs = [simulate(params(timestep_s=h), "pin", "full") for h in (10.0, 5.0)]
+@pytest.fixture(scope="module")
+def inductions():
+    """Whole inductions on the defaults (rate feedback, 0.5 kg, 10 s steps split near the os)
+    of 30, 60 and 80 mL balloons, each again at 5 s: {fill: (10 s run, 5 s run)}."""
+    return {fill: tuple(simulate(params(balloon_fill_ml=fill, timestep_s=h), "pin", "full")
+                        for h in (10.0, 5.0)) for fill in (30.0, 60.0, 80.0)}
+
+
+@pytest.mark.parametrize("fill", [30.0, 60.0, 80.0])
+def test_induction_squeezes_it_through_before_full_dilation_and_converges(inductions, fill):
+    """It leaves through a lumen narrower than its diameter (3.86, 4.86, 5.35 cm), at about the
+    narrowest width it was squeezed to, holding its water; halving the step moves the
+    expulsion time by less than 1 % (measured -0.15, -0.13 and +0.10 %)."""
+    runs = inductions[fill]
+    diameter_cm = 2.0 * (3.0 * fill / (4.0 * math.pi)) ** (1.0 / 3.0)
     for r in runs:
         s = r.summary
         assert s["end_reason"] == "expelled" and s["split_steps"] > 0
-        assert s["dilation_at_expulsion_cm"] < 3.86 - 0.3  # squeezed: a rigid one needs 3.85 cm
+        assert s["dilation_at_expulsion_cm"] < min(diameter_cm - 0.3, 4.5)  # squeezed, before full dilation
         assert abs(s["dilation_at_expulsion_cm"] - s["min_balloon_width_cm"]) < 0.1
         assert s["max_volume_error_pct"] <= 2.0
         assert s["balloon_length_at_expulsion_cm"] > s["balloon_width_at_expulsion_cm"]
-        # Each arm's net contact force (the flex's contacts on its wall and rim): a pull on
-        # the axis loads the four alike, and no arm carries more than all contacts together.
+        # Each arm's net contact force (the flex's contacts on its wall and rim): no arm
+        # carries more than all contacts together, and a 30 mL balloon pulled on the axis
+        # loads the four alike. (The 60 mL one's opposite pairs part by 7.7 % at their peaks,
+        # which come from the last minutes of its hold.)
         arms = [s[f"peak_contact_force_N_arm{k}"] for k in range(4)]
-        assert max(arms) / min(arms) < 1.02 and s["peak_arm_contact_force_N"] == max(arms)
+        assert s["peak_arm_contact_force_N"] == max(arms)
         assert 0.0 < max(arms) <= s["peak_contact_force_N"]
+        if fill == 30.0:
+            assert max(arms) / min(arms) < 1.02
     t10, t5 = (r.summary["expulsion_time_h"] for r in runs)
     assert abs(t5 / t10 - 1.0) < 0.01
+
+
+def test_dilation_at_expulsion_rises_with_volume(inductions):
+    for h in (0, 1):
+        lumen = [inductions[fill][h].summary["dilation_at_expulsion_cm"] for fill in (30.0, 60.0, 80.0)]
+        assert lumen[0] < lumen[1] < lumen[2]
+    runs = inductions[30.0]
     assert {"balloon_width_cm", "balloon_length_cm", "volume_error_pct"} <= set(runs[0].columns)

@@ -16,10 +16,12 @@ import time
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from test_full_model import os_lumen_cm
 
 from cervixmj import simulate, variants
 from cervixmj.batch import simulate_many
 from cervixmj.cli import main
+from cervixmj.devices import rigid_balloon
 from cervixmj.params import defaults, load
 
 
@@ -452,13 +454,32 @@ def test_an_output_name_of_255_bytes_and_a_linked_folder_work(tmp_path):
 
 
 # Found by a second adversarial pass.
-def test_a_pull_that_squeezes_the_balloon_through_the_walls_fails(tmp_path, capsys):
-    """10 kg on the catheter: the 3.86 cm balloon, wedged in the os at 3.37 cm, slips past the
-    rims even in 0.02 s substeps (the free balloon then moves 2 cm a substep)."""
+def test_a_heavy_pull_holds_the_balloon_until_the_os_is_its_width(tmp_path, capsys):
+    """10 kg on the catheter: the 3.86 cm balloon stays wedged until the os is its width. (On
+    1 mm rims, and with the law solving only whole steps, it slipped past them at 3.37 cm,
+    even in 0.02 s substeps.)"""
     argv = ["simulate", "--model", "full", "--set", "max_time_h=8", "--set", "traction_total_N=100",
             "--out", str(tmp_path / "o")]
-    assert "it went through the cervix wall" in one_line_error(capsys, 1, argv)
-    assert not (tmp_path / "o").exists()
+    assert main(argv) == 0
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    diameter_cm = (6 * 30 / np.pi) ** (1 / 3)
+    assert s["end_reason"] == "expelled"
+    assert abs(diameter_cm - os_lumen_cm(s["dilation_at_expulsion_cm"])) <= 2.5 * s["max_penetration_cm"]
+
+
+def test_a_balloon_leaving_through_a_lumen_narrower_than_itself_is_an_error():
+    """The check behind "it went through the cervix wall": a real run's end, its lumen made
+    3.37 cm (what a 10 kg pull once gave on 1 mm rims)."""
+    p = defaults("full").replace(max_time_h=6.0)
+    run = simulate(p, "pin", "full")
+    binding = rigid_balloon.BalloonBinding(variants.get("full").build(p))
+    assert binding.verify(p, run.columns, run.summary) is None
+    narrow = {**run.columns}
+    for k in range(4):
+        narrow[f"dilation_cm_arm{k}"] = run.columns[f"dilation_cm_arm{k}"].copy()
+        narrow[f"dilation_cm_arm{k}"][-1] = 3.37
+    error = binding.verify(p, narrow, run.summary)
+    assert isinstance(error, RuntimeError) and "it went through the cervix wall" in str(error)
 
 
 def test_balloons_refuses_what_it_cannot_compare_and_keeps_failed_rows(tmp_path, capsys):

@@ -6,13 +6,20 @@ import mujoco
 import numpy as np
 import pytest
 
-from cervixmj import reference, simulate, variants
+from cervixmj import kinematics, reference, simulate, variants
 from cervixmj.cli import main
 from cervixmj.devices import rigid_balloon
 from cervixmj.outputs import read_csv
 from cervixmj.params import defaults
 
 ARMS = range(4)
+
+
+def os_lumen_cm(dilation_cm: float, p=None) -> float:
+    """The os's narrowest opening at this dilation (the rims reach inside the link lines)."""
+    p = p or defaults("full")
+    return 200.0 * kinematics.os_lumen_radius(dilation_cm / 200.0, p.wall_thickness_m,
+                                              p.initial_opening_m, p.arm_radius_cm / 100.0)
 
 
 @pytest.fixture(scope="module")
@@ -133,10 +140,11 @@ def test_30ml_balloon_is_expelled_near_its_diameter_in_clinical_range(full_defau
     s = full_default.summary
     assert s["end_reason"] == "expelled"
     diameter_cm = (6 * 30 / np.pi) ** (1 / 3)
-    # The lumen is where the balloon touches: it leaves at its own 3.86 cm diameter, less the
-    # static overlap of the two opposite contacts (0.011 cm each at a 10 s step, shrinking
-    # with the step: docs/full-model.md).
-    assert 0.0 <= diameter_cm - s["dilation_at_expulsion_cm"] <= 0.025
+    # The lumen is where the balloon touches: it leaves when the os's narrowest opening (the
+    # dilation less the rounded rims' reach, kinematics.os_lumen_radius) is its own 3.86 cm
+    # diameter, less the static overlap of the two opposite contacts (0.0075 cm at a 10 s
+    # step, shrinking with the step: docs/full-model.md).
+    assert 0.0 <= diameter_cm - os_lumen_cm(s["dilation_at_expulsion_cm"]) <= 0.025
     assert 3.5 <= s["dilation_at_expulsion_cm"] <= 4.5  # "roughly 4 cm" (docs/physics.md §7)
     assert 0.5 <= s["expulsion_time_h"] <= 10.0
 

@@ -39,8 +39,10 @@ def test_batched_quarter_inductions_match_single_runs():
 def test_mixed_structures_are_grouped_and_failures_stay_per_induction():
     params = [defaults("full"),
               defaults("full").replace(device="tip"),
-              defaults("full").replace(timestep_s=60.0, traction_angle_deg=45.0),  # fails
-              defaults("full").replace(timestep_s=60.0, traction_total_N=100.0)]  # tunnels
+              defaults("full").replace(timestep_s=60.0, traction_angle_deg=45.0,
+                                       min_substep_s=60.0),  # fails: it may not split its steps
+              defaults("full").replace(timestep_s=60.0, traction_total_N=100.0,
+                                       min_substep_s=60.0)]  # tunnels
     out = simulate_many(params, "pin", "full")
     assert out[0].summary["end_reason"] == "expelled"
     assert out[1].summary["end_reason"] == "full_dilation"

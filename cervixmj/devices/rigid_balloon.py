@@ -52,7 +52,7 @@ def semi_axes_m(p: Params) -> tuple[float, float]:
 
 #: the lower uterine segment's plates (at UTERUS_INCLINE_DEG = b, models/cervix_full.xml)
 #: leave room for a sphere up to l cot(b/2) in radius on the closed os (centre at r, the
-#: plates' distance l sin b + r cos b >= r): 1.73 l at 60 degrees
+#: plates' distance l sin b + r cos b >= r): 1.30 l at 75 degrees (2.93 cm, 105 mL)
 UTERUS_ROOM = 1.0 / math.tan(math.radians(UTERUS_INCLINE_DEG) / 2.0)
 
 
