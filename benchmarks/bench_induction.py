@@ -7,7 +7,7 @@
 2. Full model (four arms, 30 mL balloon, defaults) until the balloon is expelled (~6 h), and
    an 80 mL balloon that is never expelled (10 h).
 3. Where the tree has them: the 30 mL balloon in the paper's tissue (the schedule law's
-   default), and the deformable 30 mL balloon (rate feedback, until expelled).
+   default), and the deformable 30, 60 and 80 mL balloons (rate feedback, until expelled).
 Absolute times drift on shared machines; ratios within one run are the numbers to compare.
 
 ``--against REV`` measures a git revision (checked out in a temporary worktree) and this
@@ -44,8 +44,9 @@ def cases() -> dict:
         t = defaults("full").replace(tissue_law="schedule")
         out["full 30 mL paper's tissue"] = lambda: simulate(t, "pin", "full")
     if "deformable_balloon" in devices.REGISTRY:
-        d = defaults("full").replace(device="deformable_balloon")
-        out["full 30 mL deformable"] = lambda: simulate(d, "pin", "full")
+        for fill in (30.0, 60.0, 80.0):
+            d = defaults("full").replace(device="deformable_balloon", balloon_fill_ml=fill)
+            out[f"full {fill:g} mL deformable"] = lambda d=d: simulate(d, "pin", "full")
     return out
 
 

@@ -3,7 +3,7 @@
 The cervix is a thick-walled tube skinned over the arms: its inner face follows each arm's
 link line (the canal surface a balloon touches, whose width is ``dilation_cm``) down to the
 internal os, then the canal runs straight to the external os, so the canal shortens as the
-cervix effaces. Around it: the lower uterine segment (clear of the model's 60-degree
+cervix effaces. Around it: the lower uterine segment (clear of the model's 75-degree
 plates), the vaginal fornices and the upper vagina. Every surface is a mesh of the scene model (added
 with MjSpec) whose vertices are rewritten and uploaded each frame: one upload per mesh
 instead of one Python call per triangle. Sizes and their reasons: docs/rendering.md.
@@ -24,7 +24,7 @@ from cervixmj import kinematics
 # Context sizes, as fractions of the cervix width R0 = l + s_init (docs/rendering.md).
 PORTIO_RADIUS = 0.85  # outer radius of the closed cervix at the external os
 #: The lower uterine segment: a bowl leaving the anchors at 40 degrees and rising to
-#: vertical at 2.3 R0, everywhere outside the model's 60-degree plates, so that a balloon
+#: vertical at 2.3 R0, everywhere outside the model's 75-degree plates, so that a balloon
 #: touching them never shows through it.
 UTERUS_START = math.radians(40.0)
 UTERUS_RADIUS, UTERUS_TOP, UTERUS_THICKNESS = 2.3, 1.8, 0.25

@@ -1,8 +1,9 @@
 """Testing balloon geometries side by side: each geometry under each traction and each
 tissue law, one table.
 
-The default set is the issue's: 30, 60 and 80 mL spheres, a prolate (axial/radial 1.5) and
-an oblate (0.67) 30 mL ellipsoid, each pulled with 0.25, 0.5 and 1 kg, under both laws:
+The default set is the issue's: 30, 60 and 80 mL rigid spheres, a prolate (axial/radial 1.5)
+and an oblate (0.67) 30 mL ellipsoid, and 30, 60 and 80 mL deformable balloons (water in an
+elastic membrane), each pulled with 0.25, 0.5 and 1 kg, under both laws:
 ``rate_feedback`` (how much softening each device needs to hold the paper's rate) and
 ``schedule`` on its default, the paper's tissue (how each device fares in the same tissue).
 A config file may replace it with a ``[balloons]`` table: ``geometries`` (a list of inline
@@ -31,6 +32,9 @@ DEFAULT_GEOMETRIES: tuple[dict[str, Any], ...] = (
     {"balloon_shape": "sphere", "balloon_fill_ml": 80.0},
     {"balloon_shape": "ellipsoid", "balloon_fill_ml": 30.0, "balloon_aspect": 1.5},
     {"balloon_shape": "ellipsoid", "balloon_fill_ml": 30.0, "balloon_aspect": 0.67},
+    {"device": "deformable_balloon", "balloon_fill_ml": 30.0},
+    {"device": "deformable_balloon", "balloon_fill_ml": 60.0},
+    {"device": "deformable_balloon", "balloon_fill_ml": 80.0},
 )
 DEFAULT_TRACTION_KG = (0.25, 0.5, 1.0)
 DEFAULT_LAWS = ("rate_feedback", "schedule")

@@ -87,6 +87,9 @@ def apply_options(spec: mujoco.MjSpec, p: Params) -> None:
 
 
 EMPTY_PREFIX_WARNING = "Attaching a spec with an empty prefix"
+#: the deformable balloon's flex follows a cage of bodies that slides, equalities and springs
+#: move; MuJoCo's check looks at the flex alone (tests/test_deformable_balloon.py)
+FREE_FLEX_WARNING = "flex .* is not rigid and has no equality constraints or passive forces"
 
 
 def attach_fragment(spec: mujoco.MjSpec, path: Path) -> None:
@@ -99,13 +102,17 @@ def attach_fragment(spec: mujoco.MjSpec, path: Path) -> None:
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(lambda message: None)
     try:
-        spec.attach(mujoco.MjSpec.from_file(str(path)), frame=spec.worldbody.add_frame(), prefix="")
+        child = mujoco.MjSpec.from_file(str(path))
+        child.option.timestep = spec.option.timestep  # the fragment's own is for loading alone
+        spec.attach(child, frame=spec.worldbody.add_frame(), prefix="")
     finally:
         mujoco.set_mju_user_warning(previous)
 
 
 def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
-    """``spec.compile()``, without the attach warning it would repeat on every compile."""
+    """``spec.compile()``, without the two warnings it would repeat on every compile (the
+    attach warning, and the free-flex one for the deformable balloon)."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=EMPTY_PREFIX_WARNING)
+        warnings.filterwarnings("ignore", message=FREE_FLEX_WARNING)
         return spec.compile()

@@ -151,12 +151,11 @@ def fragment_xml() -> str:
 
 
 #: The membrane's default stiffness (N per m of width change). No measured squeeze
-#: stiffness of a filled Foley balloon was at hand, so it is calibrated: at 800 N/m, 10 s
-#: steps, rate feedback and 0.5 kg, 30 mL leaves through a 3.17 cm lumen (4.73 h) and 60 mL
-#: through 3.75 cm (5.51 h), against the median 3 and 4 cm of Delaney et al. 2010. 80 mL
-#: then rests on the lower uterine segment (4.68 cm wide) and is not expelled; at 400 N/m it
-#: passes (3.53 cm, 5.69 h) but 60 mL then perches on the segment for hours (9.5 h).
-#: docs/full-model.md, "Deformable balloon".
+#: stiffness of a filled Foley balloon was at hand, so it is calibrated on the median 3 and
+#: 4 cm of Delaney et al. 2010 (30 and 60 mL): under 0.5 kg, 10 s steps, 30 / 60 / 80 mL
+#: leave at 3.17 / 4.41 / 4.42 cm in the paper's tissue and 3.10 / 3.62 / 3.82 cm under rate
+#: feedback. (A softer one, 560 N/m, let 80 mL through 60-degree uterine plates, but 60 mL
+#: then did not converge with the step.) docs/full-model.md, "Deformable balloon".
 DEFAULT_STIFFNESS = 800.0
 
 TEMPLATE = """\
@@ -392,7 +391,8 @@ class DeformableBalloon(RigidBalloon):
         param("balloon_membrane_stiffness_N_per_m", DEFAULT_STIFFNESS, "N/m",
               "deformable balloon: membrane spring on its diameter (N per m of width change; "
               "default: set so that a 30 mL balloon passes at about 3 cm and a 60 mL one at about "
-              "4 cm under 0.5 kg, as clinically reported; see deformable_balloon.py)",
+              "4 cm in the paper's tissue under 0.5 kg, as clinically reported; see "
+              "deformable_balloon.py)",
               Bounds(0.0, 1e5, lo_open=True), OWNER),
     )
 

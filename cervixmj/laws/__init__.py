@@ -14,8 +14,9 @@ restores the saved state of the inductions ``ids``, sets their springs from ``k`
 induction's per-arm radius rates in cm/h (nsim x n_arms). ``springs`` returns the
 constants of the step it accepted and which inductions failed; on return the engine must
 hold, for every induction in ``ids``, the step taken with the returned ``k``. When the
-loop must take a step again in smaller substeps, it calls ``retry(snapshot(), ids)``
-with the snapshot taken before the step, and ``springs`` once more for those inductions.
+loop must take a step again in n substeps, it calls ``retry(snapshot(), ids)`` with the
+snapshot taken before the step, and then ``springs`` for each substep, a step of
+timestep / n ending at its own time (``t``, and ``desired`` there).
 """
 
 from __future__ import annotations

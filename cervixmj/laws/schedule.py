@@ -112,8 +112,14 @@ class _Run(LawRun):
 
     def springs(self, t_s: np.ndarray, desired: np.ndarray, probe: Probe, ids: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
-        n = np.rint(t_s / self.step_s).astype(int)  # step n is at n x timestep
-        k = np.where(ids[:, None, None], self.table[n, np.arange(self.nsim)], 0.0)
+        # step n is at n x timestep; a substep's time falls between two of them
+        x = np.asarray(t_s) / self.step_s
+        n = np.clip(np.floor(x + 1e-9).astype(int), 0, len(self.table) - 1)
+        w = np.where(n + 1 < len(self.table), np.clip(x - n, 0.0, 1.0), 0.0)[:, None, None]
+        rows = np.arange(self.nsim)
+        k = self.table[n, rows]
+        k = np.where(w > 0.0, (1.0 - w) * k + w * self.table[np.minimum(n + 1, len(self.table) - 1), rows], k)
+        k = np.where(ids[:, None, None], k, 0.0)
         probe(k, ids)
         return k, np.zeros(self.nsim, dtype=bool)
 
