@@ -578,6 +578,7 @@ def test_a_closed_pipe_is_not_an_error():
       for d in ("rigid_balloon", "deformable_balloon")],
     ("deformable_balloon", ["balloon_membrane_stiffness_N_per_m=0"],
      "balloon_membrane_stiffness_N_per_m = 0.0: must be in (0,"),
+    ("deformable_balloon", ["balloon_friction=0.2"], "balloon_friction = 0.2: the deformable balloon"),
 ])
 def test_bad_balloon_parameters_are_refused_before_any_work(tmp_path, capsys, device, sets, says):
     argv = ["simulate", "--model", "full", "--set", f"device={device}", "--out", str(tmp_path / "o")]

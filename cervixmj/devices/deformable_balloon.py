@@ -24,8 +24,8 @@ default 30 mL sphere):
 22 dofs (free joint + 16 slides). Contact numerics as for the rigid balloon
 (docs/full-model.md): refsafe off (the full model's option), solref 0.001 s, solimp 0.9999,
 free-joint damping 100 N s/m, discrete integrator. Reuses the rigid balloon's parameters
-(``balloon_fill_ml``, ``balloon_shape``/``balloon_aspect``, ``balloon_friction``,
-``traction_angle_deg``), which that device declares.
+(``balloon_fill_ml``, ``balloon_shape``/``balloon_aspect``, ``traction_angle_deg``, and
+``balloon_friction``, which must be 0 here), which that device declares.
 
 Regenerate the XML with ``python -m cervixmj.devices.deformable_balloon``.
 """
@@ -53,7 +53,7 @@ from cervixmj.devices.rigid_balloon import (
     semi_axes_m,
 )
 from cervixmj.model import MODELS_DIR, attach_fragment
-from cervixmj.parameter import Bounds, param
+from cervixmj.parameter import Bounds, ParameterError, param
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -396,6 +396,15 @@ class DeformableBalloon(RigidBalloon):
               Bounds(0.0, 1e5, lo_open=True), OWNER),
     )
 
+    def check(self, p: Params) -> None:
+        """The rigid balloon's fit check; and no friction: with balloon_friction 0.2 a 30 mL
+        run chattered on the closed os and had not reached 2 h after 150 s (before and after
+        the 5 mm rims; docs/full-model.md)."""
+        super().check(p)
+        if p.balloon_friction > 0.0:
+            raise ParameterError(f"parameter balloon_friction = {p.balloon_friction:g}: the deformable "
+                                 "balloon takes 0 only (with friction its runs chatter on the closed os)")
+
     def structure(self, p: Params) -> tuple:
         """The binding measures volume and size on the mesh of the batch's first model, so
         balloons of other sizes or shapes must not share a batch."""
@@ -418,9 +427,6 @@ class DeformableBalloon(RigidBalloon):
         centre = spec.body("balloon")
         centre.mass = mass_kg(p) * (1.0 - NODE_SHARE)
         centre.inertia = [0.4 * centre.mass * radial**2] * 3
-        if p.balloon_friction > 0.0:
-            flex.condim = 3
-            flex.friction = [p.balloon_friction, 0.0, 0.0]
         spec.body("balloon").pos = [0.0, 0.0, axial + GAP_M]  # on the closed os's inner face
         add_arm_sensors(spec, variant)
         add_traction(spec, p)
