@@ -3,11 +3,11 @@
 :class:`Single` steps one induction with ``mj_step`` on its MjData; :class:`Batched`
 steps many with ``mujoco.batch`` (one compiled model per induction, MuJoCo's thread pool,
 the GIL released). Both expose the same rows-of-inductions view (``qpos``, ``qvel``,
-``ctrl``, ``sensordata``: nsim x size) and the same three verbs: ``save(ids)`` the
-integration state, ``step(ids)`` from the saved state, and ``set_stiffness(joints, values,
-ids)`` (``values[i]`` of induction i for the joint ids ``joints``, of the same shape). An induction
-steps the same arithmetic in both, so its result does not depend on the engine
-(tests/test_sweep.py holds them bit-identical).
+``ctrl``, ``sensordata``: nsim x size) and the same verbs: ``save(ids)`` the integration
+state, ``step(ids)`` from the saved state, ``mark(ids)`` / ``rewind(ids)`` (below), and
+``set_stiffness(joints, values, ids)`` (``values[i]`` of induction i for the joint ids
+``joints``, of the same shape). An induction steps the same arithmetic in both, so its
+result does not depend on the engine (tests/test_sweep.py holds them bit-identical).
 
 ``substeps[i]`` splits induction i's step into that many MuJoCo steps of timestep / substeps
 (the loop raises it for a step a device cannot take whole, docs/numerics.md); ``step`` then
@@ -47,7 +47,7 @@ class Single:
         mujoco.mj_getState(self.model, self.data, self._saved, _STATE)
 
     def mark(self, ids: np.ndarray) -> None:
-        """Remember the saved state as the start of a step taken in law steps."""
+        """Remember the saved state as the start of a step that may be split."""
         self._start[:] = self._saved
 
     def rewind(self, ids: np.ndarray) -> None:

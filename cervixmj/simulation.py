@@ -216,7 +216,10 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         states, only = [], np.arange(nsim) == i
         for j in range(1, m + 1):  # again from the step's start, with each substep's springs
             engine.set_stiffness(joints, substep_k[:, j - 1], only)
-            engine.rewind(only) if j == 1 else engine.save(only)
+            if j == 1:
+                engine.rewind(only)
+            else:
+                engine.save(only)
             engine.step(only)
             states.append(binding.state(engine.qpos[i:i + 1], engine.sensordata[i:i + 1])[0])
             if binding.check(states[-1], float(t[i]), params[i]) == event:

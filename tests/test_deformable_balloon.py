@@ -85,6 +85,7 @@ def test_induction_squeezes_it_through_before_full_dilation_and_converges(induct
         assert 0.0 < max(arms) <= s["peak_contact_force_N"]
         if fill == 30.0:
             assert max(arms) / min(arms) < 1.02
+        assert {"balloon_width_cm", "balloon_length_cm", "volume_error_pct"} <= set(r.columns)
     t10, t5 = (r.summary["expulsion_time_h"] for r in runs)
     assert abs(t5 / t10 - 1.0) < 0.01
 
@@ -93,5 +94,3 @@ def test_dilation_at_expulsion_rises_with_volume(inductions):
     for h in (0, 1):
         lumen = [inductions[fill][h].summary["dilation_at_expulsion_cm"] for fill in (30.0, 60.0, 80.0)]
         assert lumen[0] < lumen[1] < lumen[2]
-    runs = inductions[30.0]
-    assert {"balloon_width_cm", "balloon_length_cm", "volume_error_pct"} <= set(runs[0].columns)

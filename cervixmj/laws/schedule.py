@@ -112,13 +112,13 @@ class _Run(LawRun):
 
     def springs(self, t_s: np.ndarray, desired: np.ndarray, probe: Probe, ids: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
-        # step n is at n x timestep; a substep's time falls between two of them
+        # step n is at n x timestep (weight 0 on the next row: row n exactly); a substep's
+        # time falls between two rows
         x = np.asarray(t_s) / self.step_s
-        n = np.clip(np.floor(x + 1e-9).astype(int), 0, len(self.table) - 1)
-        w = np.where(n + 1 < len(self.table), np.clip(x - n, 0.0, 1.0), 0.0)[:, None, None]
+        n = np.clip(np.floor(x + 1e-9).astype(int), 0, len(self.table) - 2)
+        w = np.clip(x - n, 0.0, 1.0)[:, None, None]
         rows = np.arange(self.nsim)
-        k = self.table[n, rows]
-        k = np.where(w > 0.0, (1.0 - w) * k + w * self.table[np.minimum(n + 1, len(self.table) - 1), rows], k)
+        k = (1.0 - w) * self.table[n, rows] + w * self.table[n + 1, rows]
         k = np.where(ids[:, None, None], k, 0.0)
         probe(k, ids)
         return k, np.zeros(self.nsim, dtype=bool)
