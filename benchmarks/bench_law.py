@@ -1,6 +1,5 @@
-"""Do the rate-feedback law's single-induction paths pay? The same induction with its e
-solved by them (one e in plain floats; one induction's coupled arms without the batch's
-masks) and by the vectorised solver, in turns, in one process.
+"""Does the rate-feedback law's single-induction path pay? The same induction with the law
+in plain floats and with the batch's arrays, in turns, in one process.
 
     .venv/bin/python benchmarks/bench_law.py [--repeats 9]
 
@@ -15,12 +14,11 @@ import argparse
 import statistics
 
 from cervixmj import simulate
-from cervixmj.laws.rate_feedback import ImplicitLaw
+from cervixmj.laws.rate_feedback import PerArm
 from cervixmj.params import defaults
 
 CASES = {"quarter, pin, 7 h": (defaults("quarter"), "pin", "quarter"),
          "quarter, both, 7 h": (defaults("quarter"), "both", "quarter"),
-         "full, shared controller, 30 mL": (defaults("full").replace(controller="shared"), "pin", "full"),
          "full, per-arm controller, 30 mL": (defaults("full"), "pin", "full")}
 
 
@@ -35,9 +33,9 @@ def main() -> None:
         times: dict[bool, list[float]] = {True: [], False: []}
         for _ in range(args.repeats):
             for scalar in (True, False):
-                ImplicitLaw.scalar_path = scalar
+                PerArm.scalar_path = scalar
                 times[scalar].append(simulate(p, scenario, model).summary["wall_time_s"])
-        ImplicitLaw.scalar_path = True
+        PerArm.scalar_path = True
         s, v = statistics.median(times[True]), statistics.median(times[False])
         print(f"| {name} | {s * 1e3:.1f} | {v * 1e3:.1f} | {v / s:.2f} |")
 

@@ -29,7 +29,12 @@ def stacked(params: Sequence[Params], *names: str) -> SimpleNamespace:
 
 
 def ramp(t_s: float | np.ndarray, duration_s: float | np.ndarray) -> float | np.ndarray:
-    """Half-cosine ramp 0 -> 1 over ``duration_s``: smooth (C1) at both ends, as in Fig. 3."""
+    """Half-cosine ramp 0 -> 1 over ``duration_s``: smooth (C1) at both ends, as in Fig. 3.
+    Floats in, a float out, by the same arithmetic (numpy's cos is libm's to the bit here,
+    tests/test_laws.py): one induction's law reads it every step."""
+    if isinstance(t_s, float) and isinstance(duration_s, float) and duration_s > 0.0:
+        x = min(max(t_s / duration_s, 0.0), 1.0)
+        return 0.5 * (1.0 - math.cos(math.pi * x))
     x = np.minimum(np.maximum(np.divide(t_s, duration_s), 0.0), 1.0)
     return 0.5 * (1.0 - np.cos(math.pi * x))
 

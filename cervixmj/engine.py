@@ -5,9 +5,12 @@ steps many with ``mujoco.batch`` (one compiled model per induction, MuJoCo's thr
 the GIL released). Both expose the same rows-of-inductions view (``qpos``, ``qvel``,
 ``ctrl``, ``sensordata``: nsim x size) and the same verbs: ``save(ids)`` the integration
 state, ``step(ids)`` from the saved state, ``mark(ids)`` / ``rewind(ids)`` (below), and
-``set_stiffness(joints, values, ids)`` (``values[i]`` of induction i for the joint ids
-``joints``, of the same shape). An induction steps the same arithmetic in both, so its
-result does not depend on the engine (tests/test_sweep.py holds them bit-identical).
+``set_passive(springs, passive, ids)``: a tissue law's stiffness, damping, rest position
+and bias (cervixmj/laws/base.py) on the sprung joints ``springs`` (a :class:`Springs`),
+for induction i its ``passive`` row i. The damping adds to the joint's own, and the bias
+is a ``qfrc_applied`` held over each step taken from then on. An induction steps the same
+arithmetic in both, so its result does not depend on the engine (tests/test_sweep.py
+holds them bit-identical).
 
 ``substeps[i]`` splits induction i's step into that many MuJoCo steps of timestep / substeps
 (the loop raises it for a step a device cannot take whole, docs/numerics.md); ``step`` then
@@ -18,12 +21,56 @@ the default, a step is one ``mj_step`` at the model's own timestep.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
+if TYPE_CHECKING:
+    from cervixmj.laws.base import Passive
+
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+@dataclasses.dataclass(frozen=True)
+class Springs:
+    """Where the sprung joints are (each n_arms x 2: R1, P1): joint ids, dof and qpos
+    addresses."""
+
+    joints: np.ndarray
+    dofs: np.ndarray
+    qpos: np.ndarray
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel, joints: np.ndarray) -> Springs:
+        return cls(joints, model.jnt_dofadr[joints], model.jnt_qposadr[joints])
+
+
+class _Passives:
+    """One model's arrays a law sets (views, looked up once), and the joints' own damping."""
+
+    def __init__(self, model: mujoco.MjModel):
+        self.stiffness, self.damping, self.spring = model.jnt_stiffness, model.dof_damping, model.qpos_spring
+        self.own_damping = model.dof_damping.copy()
+        self.own_spring = model.qpos_spring.copy()
+        self.set_before: set[str] = set()  # fields set to a law's values, not yet zeroed
+
+    def set(self, s: Springs, passive: Passive, i: int) -> None:
+        """Induction i's row of ``passive``; a field left None is zero (the sprung joints'
+        own: MJCF gives them no stiffness, their rest at the closed os), set only if needed."""
+        for name in ("stiffness", "damping", "springref"):
+            value = getattr(passive, name)
+            if value is None and name not in self.set_before:
+                continue
+            if name == "stiffness":
+                self.stiffness[s.joints] = 0.0 if value is None else value[i]
+            elif name == "damping":
+                self.damping[s.dofs] = self.own_damping[s.dofs] + (0.0 if value is None else value[i])
+            else:
+                self.spring[s.qpos] = self.own_spring[s.qpos] if value is None else value[i]
+            (self.set_before.add if value is not None else self.set_before.discard)(name)
 
 
 class Single:
@@ -37,14 +84,18 @@ class Single:
         self.qpos, self.qvel = self.data.qpos[None, :], self.data.qvel[None, :]
         self.ctrl, self.sensordata = self.data.ctrl[None, :], self.data.sensordata[None, :]
         self._saved = np.empty(mujoco.mj_stateSize(self.model, _STATE))
-        self._stiffness = self.model.jnt_stiffness
+        self._passives = _Passives(self.model)
+        self._bias = np.zeros(self.model.nv)  # the law's, applied in every step
+        self._applied = self.data.qfrc_applied
         self.timestep = self.model.opt.timestep
         self.substeps = np.ones(1, dtype=int)
         self.steps = np.zeros(1, dtype=int)  # MuJoCo steps taken, probes and substeps included
         self._start = self._saved.copy()
+        self._clean = False
 
     def save(self, ids: np.ndarray) -> None:
         mujoco.mj_getState(self.model, self.data, self._saved, _STATE)
+        self._clean = True  # the data is the saved state
 
     def mark(self, ids: np.ndarray) -> None:
         """Remember the saved state as the start of a step that may be split."""
@@ -54,9 +105,14 @@ class Single:
         """Back to the marked state, saved again."""
         self._saved[:] = self._start
         mujoco.mj_setState(self.model, self.data, self._saved, _STATE)
+        self._applied[:] = self._bias
+        self._clean = True
 
     def step(self, ids: np.ndarray) -> None:
-        mujoco.mj_setState(self.model, self.data, self._saved, _STATE)
+        if not self._clean:
+            mujoco.mj_setState(self.model, self.data, self._saved, _STATE)
+            self._applied[:] = self._bias
+        self._clean = False
         m = int(self.substeps[0])
         if m == 1:
             mujoco.mj_step(self.model, self.data)
@@ -66,8 +122,9 @@ class Single:
             self.model.opt.timestep = self.timestep
         self.steps[0] += 1
 
-    def set_stiffness(self, joints: np.ndarray, values: np.ndarray, ids: np.ndarray) -> None:
-        self._stiffness[joints] = values[0]
+    def set_passive(self, springs: Springs, passive: Passive, ids: np.ndarray) -> None:
+        self._passives.set(springs, passive, 0)
+        self._bias[springs.dofs] = self._applied[springs.dofs] = 0.0 if passive.bias is None else passive.bias[0]
 
     def clock(self) -> np.ndarray:
         """Simulated time of each induction (MuJoCo sets it back to 0 when it resets a run)."""
@@ -90,7 +147,9 @@ class Batched:
         self.ctrl[:] = 0.0
         self._saved = self.batch.state.copy()
         self._models = list(models)
-        self._stiffness = [m.jnt_stiffness for m in models]
+        self._passives = [_Passives(m) for m in models]
+        self._qfrc = self.batch.bind("qfrc_applied")
+        self._bias = np.zeros((self.nsim, models[0].nv))  # the law's, applied in every step
         self.timestep = np.array([m.opt.timestep for m in models])
         self.substeps = np.ones(self.nsim, dtype=int)
         self.steps = np.zeros(self.nsim, dtype=int)  # MuJoCo steps per induction, probes included
@@ -109,6 +168,7 @@ class Batched:
     def step(self, ids: np.ndarray) -> None:
         state = self.batch.state
         state[ids] = self._saved[ids]
+        self._qfrc[ids] = self._bias[ids]
         whole = ids & (self.substeps == 1)
         if whole.any():  # the common case: no model touched
             self.batch.step(whole)
@@ -124,9 +184,11 @@ class Batched:
         for i in np.nonzero(group)[0]:
             self._models[i].opt.timestep = self.timestep[i] / m
 
-    def set_stiffness(self, joints: np.ndarray, values: np.ndarray, ids: np.ndarray) -> None:
+    def set_passive(self, springs: Springs, passive: Passive, ids: np.ndarray) -> None:
         for i in np.nonzero(ids)[0]:
-            self._stiffness[i][joints] = values[i]
+            self._passives[i].set(springs, passive, i)
+        rows = np.nonzero(ids)[0]
+        self._bias[rows[:, None, None], springs.dofs[None]] = 0.0 if passive.bias is None else passive.bias[rows]
 
     def clock(self) -> np.ndarray:
         return self._time

@@ -29,6 +29,12 @@ def eq4_residual(theta_r1: float, theta_r2: float, s_p1: float, s_p2: float,
     ])
 
 
+def p1_at_dilation(dilation_cm: float, s_init: float) -> float:
+    """P1 (the opening radius less s_init, m) at a dilation (the os's diameter, cm): where a
+    run reaches full dilation."""
+    return dilation_cm / 200.0 - s_init
+
+
 def os_lumen_radius(s_p1: float | np.ndarray, l: float, s_init: float, rim: float
                     ) -> float | np.ndarray:
     """The narrowest radius at the os of the full model, whose os edge is a rim of radius

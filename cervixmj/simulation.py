@@ -20,7 +20,8 @@ import mujoco
 import numpy as np
 
 from cervixmj import control, devices, kinematics, laws, variants
-from cervixmj.engine import Batched, Single
+from cervixmj.engine import Batched, Single, Springs
+from cervixmj.laws.base import Observation, Passive
 from cervixmj.parameter import ParameterError, one_line
 from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory, crossing_time, sample_times, summarize
@@ -45,8 +46,13 @@ class Layout:
         steps = set(np.diff(self.dof_p1).tolist())
         self.p1_index = (slice(self.dof_p1[0], self.dof_p1[-1] + 1, steps.pop() if steps else 1)
                          if len(steps) <= 1 else self.dof_p1)
-        self.spring_joints = np.array([[a.jnt_r1, a.jnt_p1] for a in arms])  # K1, K2 per arm
+        self.springs = Springs.of(model, np.array([[a.jnt_r1, a.jnt_p1] for a in arms]))
         self.qadr = np.array([[a.r1, a.p1, a.p2, a.r2] for a in arms])  # qpos = dof address here
+        self.arm_contact = arm_contact_sensors(model, variant)
+        flat = self.qadr.ravel()  # the arms' joints in one run of addresses: views, no copies
+        self.arm_block = (slice(int(flat[0]), int(flat[0]) + flat.size)
+                          if (np.diff(flat) == 1).all() and (model.jnt_dofadr[arms[0].jnt_r1]
+                                                             == flat[0]) else None)
         self.device = devices.get(p.device)
         self.binding = self.device.bind(model, variant)
         widths = {"t": 1, "qpos": model.nq, "rate": self.n_arms, "desired": 1,
@@ -56,6 +62,21 @@ class Layout:
             self.blocks[name] = slice(start, start + width)
             start += width
         self.width = start
+
+
+def arm_contact_sensors(model: mujoco.MjModel, variant: variants.Variant) -> np.ndarray | None:
+    """sensordata addresses (n_arms x 3) of a net contact-force sensor on each arm's body,
+    where the model has one on every arm (a device that touches them adds them)."""
+    found = []
+    for suffix in variant.arm_suffixes:
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "arm" + suffix)
+        ids = [i for i in range(model.nsensor)
+               if model.sensor_type[i] == mujoco.mjtSensor.mjSENS_CONTACT
+               and model.sensor_objtype[i] == mujoco.mjtObj.mjOBJ_BODY and model.sensor_objid[i] == body]
+        if not ids:
+            return None
+        found.append(int(model.sensor_adr[ids[0]]) + np.arange(3))
+    return np.array(found)
 
 
 def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
@@ -144,7 +165,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
                        for p in params])  # most substeps: a power of two
     split = np.zeros(nsim, dtype=int)  # steps taken in substeps
     n_max = [max(1, int(np.ceil(p.max_time_h * 3600.0 / p.timestep_s - 1e-9))) for p in params]
-    stop_p1 = [p.full_dilation_cm / 200.0 - p.initial_opening_m
+    stop_p1 = [kinematics.p1_at_dilation(p.full_dilation_cm, p.initial_opening_m)
                if "full_dilation" in variant.end_conditions else math.inf for p in params]
     inputs = control.stacked(params, "traction_total_N", "traction_ramp_s")
     rows = np.zeros((nsim, max(n_max) + 1, layout.width))  # every induction's per-step log
@@ -153,29 +174,51 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     end_reason = ["max_time"] * nsim
     running = np.ones(nsim, dtype=bool)
 
-    dof_p1, joints, to_cm_per_h = layout.p1_index, layout.spring_joints, control.M_PER_S_TO_CM_PER_H
+    dof_p1, springs, to_cm_per_h = layout.p1_index, layout.springs, control.M_PER_S_TO_CM_PER_H
     b_t, b_q, b_rate, b_des, b_k1, b_k2, b_dev = (blocks[name] for name in (
         "t", "qpos", "rate", "desired", "k1", "k2", "device"))
     has_state = b_dev.stop > b_dev.start
     rates = [np.zeros((nsim, layout.n_arms))]  # the arms' radius rates after the latest step
+    qadr, contact, block = layout.qadr, layout.arm_contact, layout.arm_block
+    device_now = [rows[:, 0, b_dev]]  # the device's state the law sees: the last step's
+    if block is None:
+        seen = Observation(h, h, engine.qpos[:, qadr], engine.qvel[:, qadr],
+                           np.zeros((nsim, layout.n_arms)), device_now[0], binding.state_names)
+    else:  # the engine's state itself, as views: no copies a step
+        shape = (nsim, layout.n_arms, 4)
+        seen = Observation(h, h, engine.qpos[:, block].reshape(shape),
+                           engine.qvel[:, block].reshape(shape), np.zeros((nsim, layout.n_arms)),
+                           device_now[0], binding.state_names)
 
-    def probe(k: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        engine.set_stiffness(joints, k, ids)
-        engine.step(ids)
-        rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h  # every induction's, as it stands now
-        return rates[0]
+    def observe(t: np.ndarray, step_s: np.ndarray) -> Observation:
+        """The state now, for the law (views where the layout allows: valid until a step)."""
+        seen.t_s, seen.h_s, seen.device = t, step_s, device_now[0]
+        if contact is not None:
+            f = engine.sensordata[:, contact]
+            seen.contact_N = np.sqrt(np.add.reduce(f * f, axis=-1))
+        if block is None:
+            seen.q, seen.qdot = engine.qpos[:, qadr], engine.qvel[:, qadr]
+        return seen
 
-    substep_k = np.zeros((nsim, int(finest.max()), layout.n_arms, 2)) if binding.refines else None
+    def solve(sel: np.ndarray, t: np.ndarray, step_s: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        out = law_step(engine, law, springs, lambda: observe(t, step_s), sel)
+        rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h
+        return out
 
-    def take(sel: np.ndarray, t: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    substep_passive = (np.zeros((nsim, int(finest.max()), 4, layout.n_arms, 2)) if binding.refines
+                       else None)
+
+    def take(sel: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The step ending at ``t`` of the inductions ``sel``: one law step, or for a split
         step engine.substeps[i] steps of timestep / substeps, each solved by the law (whose
-        springs ``substep_k`` keeps). A law that saw only the whole step's end would miss
-        what happens inside it: a balloon dropping through a ring and pushing the arms open,
-        then coming to rest (docs/numerics.md, "Substeps")."""
+        passive properties ``substep_passive`` keeps). A law that saw only the whole step's
+        end would miss what happens inside it: a balloon dropping through a ring and pushing
+        the arms open, then coming to rest (docs/numerics.md, "Substeps")."""
         m = engine.substeps
         if (m[sel] == 1).all():
-            return law.springs(t, desired, probe, sel)
+            k, failed, _ = solve(sel, t, h)
+            return k, failed
         engine.rewind(sel)
         top = int(m[sel].max())
         every = np.where(sel, top // np.minimum(m, top), 1)
@@ -186,18 +229,18 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
             due = active & (j % every == 0)
             if not due.any():
                 continue
-            tc = t - h + j * h / top
             engine.save(due)
-            kc, fc = law.springs(tc, law.desired_cm_per_h(tc), probe, due)
+            kc, fc, pc = solve(due, t - h + j * h / top, h / m)
             k[due], failed[due] = kc[due], fc[due]
-            substep_k[due, j // every[due] - 1] = kc[due]
+            substep_passive[due, j // every[due] - 1] = pc.stacked()[due]
             active &= ~fc
         return k, failed
 
     def record(n: int, ok: np.ndarray, t: np.ndarray, desired: np.ndarray, k: np.ndarray,
-               only: slice = slice(None)) -> None:
+               state: np.ndarray | None, only: slice = slice(None)) -> None:
         """Row n of every induction's log (or of the inductions ``only``); only those in
-        ``ok`` count it (the others' rows past their end are scratch)."""
+        ``ok`` count it (the others' rows past their end are scratch). ``state``: the
+        device's state now, as computed once after the step."""
         row = rows[only, n]
         row[:, b_t] = t[only, None]
         row[:, b_q] = engine.qpos[only]
@@ -206,7 +249,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         row[:, b_k1] = k[only, :, 0]
         row[:, b_k2] = k[only, :, 1]
         if has_state:
-            row[:, b_dev] = binding.state(engine.qpos[only], engine.sensordata[only])
+            row[:, b_dev] = state[only]
         n_rows[ok] = n + 1
 
     def shorten(i: int, event: str, t: np.ndarray, desired: np.ndarray, k: np.ndarray) -> None:
@@ -214,8 +257,8 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         its last row is the state then (not the arms' recoil in the rest of the step)."""
         m = int(engine.substeps[i])
         states, only = [], np.arange(nsim) == i
-        for j in range(1, m + 1):  # again from the step's start, with each substep's springs
-            engine.set_stiffness(joints, substep_k[:, j - 1], only)
+        for j in range(1, m + 1):  # again from the step's start, with each substep's law
+            engine.set_passive(springs, Passive.unstack(substep_passive[:, j - 1]), only)
             if j == 1:
                 engine.rewind(only)
             else:
@@ -227,9 +270,10 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h
         ended = t.copy()
         ended[i] = t[i] - h[i] + j * h[i] / m
-        record(n, np.zeros(nsim, dtype=bool), ended, desired, k, slice(i, i + 1))
+        state = np.zeros((nsim, b_dev.stop - b_dev.start))
         if has_state:  # what the substeps saw on the way (the deepest contact, ...)
-            rows[i, n, b_dev] = binding.through(np.array(states))
+            state[i] = binding.through(np.array(states))
+        record(n, np.zeros(nsim, dtype=bool), ended, desired, k, state, slice(i, i + 1))
 
     def stop(i: int, error: Exception | None = None) -> None:
         running[i] = False
@@ -251,7 +295,9 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     traction = binding.share * control.traction_N(inputs, t_steps)
     law.plan(t_steps)
     desired_steps = law.desired_cm_per_h(t_steps)
-    record(0, running, t_steps[0], desired_steps[0], np.zeros((nsim, layout.n_arms, 2)))
+    first = binding.state(engine.qpos, engine.sensordata) if has_state else None
+    record(0, running, t_steps[0], desired_steps[0], np.zeros((nsim, layout.n_arms, 2)), first)
+    device_now[0] = rows[:, 0, b_dev]
     tic, n = time.perf_counter(), 0
     warned_so_far, no_reset = 0, np.zeros(nsim, dtype=bool)
     live = list(range(nsim))  # the inductions still running, as running[] says
@@ -265,11 +311,13 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         memory = law.snapshot() if binding.refines else None
         if binding.refines:
             engine.mark(ids)
-        k, failed = take(ids, t, desired)
+        k, failed = take(ids, t)
+        state = binding.state(engine.qpos, engine.sensordata) if has_state else None
         if binding.refines:
-            k, failed = split_steps(engine, law, binding, rows[:, n - 1, b_dev], ids & ~failed,
-                                    finest, (t, desired, take), memory, k, failed)
-        record(n, ids & ~failed, t, desired, k)
+            k, failed, state = split_steps(engine, law, binding, rows[:, n - 1, b_dev], state,
+                                           ids & ~failed, finest, (t, take), memory, k, failed)
+        record(n, ids & ~failed, t, desired, k, state)
+        device_now[0] = rows[:, n, b_dev]
         split += engine.substeps > 1
         if on_time is not None and n % 500 == 0:
             on_time(float(t[0]))
@@ -307,24 +355,52 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     return results  # type: ignore[return-value]
 
 
+def law_step(engine, law: laws.LawRun, springs: Springs, observe: Callable[[], Observation],
+             sel: np.ndarray) -> tuple[np.ndarray, np.ndarray, Passive]:
+    """One step of the inductions ``sel`` from their saved state with the law in the loop:
+    its passive properties, the step, and the step again while the law asks for it (at most
+    ``law.max_tries`` times). ``observe()`` reads the engine's state now. Returns K (nsim x
+    n_arms x 2), which inductions the law never accepted, and the passive properties of the
+    step taken (of every induction in ``sel``; the law's own arrays, copy what is kept)."""
+    before = observe()
+    passive = law.passive(before, sel)
+    engine.set_passive(springs, passive, sel)
+    engine.step(sel)
+    k, redo = law.settle(observe(), sel)
+    if not redo.any():  # the common case
+        return k, redo, passive
+    k, todo = k.copy(), sel & redo
+    stacked = passive.stacked()
+    for _ in range(law.max_tries - 1):
+        passive = law.passive(before, todo)
+        engine.set_passive(springs, passive, todo)
+        engine.step(todo)
+        k_try, redo = law.settle(observe(), todo)
+        k[todo], stacked[todo] = k_try[todo], passive.stacked()[todo]
+        todo &= redo
+        if not todo.any():
+            break
+    return k, todo, Passive.unstack(stacked)
+
+
 def split_steps(engine, law: laws.LawRun, binding: devices.Binding, before: np.ndarray,
-                ids: np.ndarray, finest: np.ndarray, step: tuple, memory: object, k: np.ndarray,
-                failed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                after: np.ndarray, ids: np.ndarray, finest: np.ndarray, step: tuple,
+                memory: object, k: np.ndarray, failed: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Take again, in twice as many substeps, the steps the device says it could not take
     whole, until it can or the substeps reach ``finest``; the law solves each substep, from
-    its state before the step. Returns the springs and failures of the steps finally taken
-    (those of their last substep)."""
-    t, desired, take = step
-    redo = ids & binding.refine(before, binding.state(engine.qpos, engine.sensordata),
-                                engine.substeps) & (engine.substeps < finest)
+    its state before the step. Returns the springs, failures and device states of the steps
+    finally taken (those of their last substep)."""
+    t, take = step
+    redo = ids & binding.refine(before, after, engine.substeps) & (engine.substeps < finest)
     while redo.any():
         law.retry(memory, redo)
         engine.substeps[redo] *= 2
-        k_again, failed_again = take(redo, t, desired)
+        k_again, failed_again = take(redo, t)
         k, failed = np.where(redo[:, None, None], k_again, k), np.where(redo, failed_again, failed)
-        after = binding.state(engine.qpos, engine.sensordata)
+        after = np.where(redo[:, None], binding.state(engine.qpos, engine.sensordata), after)
         redo = redo & ~failed & binding.refine(before, after, engine.substeps) & (engine.substeps < finest)
-    return k, failed
+    return k, failed, after
 
 
 def likely_cause(p: Params) -> str:
@@ -390,7 +466,7 @@ def finish(layout: Layout, p: Params, scenario: str, log: np.ndarray, end_reason
     t_log = log[:, 0]
     end_s = float(t_log[-1])
     if end_reason == "full_dilation":
-        level = p.full_dilation_cm / 200.0 - p.initial_opening_m
+        level = kinematics.p1_at_dilation(p.full_dilation_cm, p.initial_opening_m)
         end_s = crossing_time(t_log, log[:, blocks["qpos"]][:, layout.dof_p1].mean(axis=1), level)
     elif end_reason in layout.device.events:
         end_s = layout.binding.event_time(t_log, log[:, blocks["device"]], p)

@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 
 from cervixmj import control, simulate, variants
-from cervixmj.engine import Single
-from cervixmj.laws.rate_feedback import ImplicitLaw
+from cervixmj.engine import Single, Springs
+from cervixmj.laws import Observation, rate_feedback
+from cervixmj.laws.rate_feedback import C, PerArm
 from cervixmj.model import Arm
 from cervixmj.params import Params, defaults
+from cervixmj.simulation import law_step
 
 
 class Quarter:
@@ -30,13 +32,28 @@ class Quarter:
     def set_springs(self, e: float) -> None:
         self.model.jnt_stiffness[[self.arm.jnt_r1, self.arm.jnt_p1]] = self.g1 * e, self.g2 * e
 
-    def probe(self, e: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        self.set_springs(float(e[0, 0]))
-        self.engine.step(ids)
-        return np.array([[self.rate()]])
+    def observe(self, t: float) -> Observation:
+        a, d = self.arm, self.engine.data
+        q = d.qpos[[a.r1, a.p1, a.p2, a.r2]][None, None]
+        qdot = d.qvel[[a.r1, a.p1, a.p2, a.r2]][None, None]
+        return Observation(np.array([t]), np.array([self.p.timestep_s]), q, qdot, np.zeros((1, 1)),
+                           np.zeros((1, 0)))
 
-    def save(self) -> None:
-        self.engine.save(np.ones(1, dtype=bool))
+    def run_law(self, scenario: str, steps: int, after_each=None) -> PerArm:
+        """The law in the loop for ``steps`` steps, as the simulation takes them."""
+        law = rate_feedback.LAW.start([self.p], scenario, 1)
+        springs = Springs.of(self.model, np.array([[self.arm.jnt_r1, self.arm.jnt_p1]]))
+        ids = np.ones(1, dtype=bool)
+        for n in range(1, steps + 1):
+            t = n * self.p.timestep_s
+            self.set_inputs(t)
+            self.engine.save(ids)
+            theta0 = float(self.engine.data.qpos[self.arm.r1])
+            k, failed, _ = law_step(self.engine, law, springs, lambda t=t: self.observe(t), ids)
+            assert not failed.any()
+            if after_each is not None:
+                after_each(law, k, theta0)
+        return law
 
 
 def run_naive(p: Params, hours: float) -> np.ndarray:
@@ -78,73 +95,101 @@ def test_implicit_law_tracks_at_every_timestep(dt):
 
 
 def test_loop_gain_matches_physics_notes():
-    """§4: the per-step loop gain is about G1 * 3.6e5 * l * theta * sin(theta) / B1."""
+    """§4: the per-step loop gain is about G1 * 3.6e5 * l * theta * sin(theta) / B1: the law's
+    damping on P1, carried back to R1 through the lever (l sin theta)^2, over B1."""
     p = defaults("quarter")
     sim = Quarter(p)
-    law = ImplicitLaw(1)
-    for n in range(1, 1441):  # 4 h at 10 s
-        t = n * p.timestep_s
-        sim.set_inputs(t)
-        sim.save()
-        law.solve(sim.probe, control.desired_radius_rate_cm_per_h(p, t))
+    sim.run_law("pin", 1440)  # 4 h at 10 s
     theta = sim.engine.data.qpos[sim.arm.r1]
+    lever = p.wall_thickness_m * np.sin(theta)
+    law_damping = sim.model.dof_damping[sim.arm.p1] - p.slide_damping
     predicted = p.pin_gain * 3.6e5 * p.wall_thickness_m * theta * np.sin(theta) / p.pin_damping
-    measured = -(law.jac[0, 0, 0] + 1.0)  # secant slope of g(e) = r(e) - r_d - e
-    assert measured == pytest.approx(predicted, rel=0.05)
-    assert measured > 1000  # why the explicit loop cannot work
+    assert law_damping * lever**2 / p.pin_damping == pytest.approx(predicted, rel=0.05)
+    assert predicted > 1000  # why the explicit loop cannot work
 
 
-def test_residual_within_tolerance():
-    """Every accepted step obeys the law to the stated tolerance."""
+def test_every_step_obeys_the_law_to_its_tolerance():
+    """What MuJoCo applied in each accepted step (the law's damping and bias on P1) is the
+    paper's force at the speed the step reached: -K1 theta on R1 through its lever, and
+    -K2 p1, K = G max(e, 0), e measured at the end of the step, to 1e-6 cm/h in e (theta
+    from P1 through the loop closure, as the law has it: the R1 angle itself differs by the
+    closure's error, 7e-5 cm/h in e in the first minutes, when theta is small)."""
     p = defaults("quarter")
     sim = Quarter(p, "both")
-    law = ImplicitLaw(1)
-    for n in range(1, 721):
-        t = n * p.timestep_s
-        sim.set_inputs(t)
-        sim.save()
-        desired = control.desired_radius_rate_cm_per_h(p, t)
-        e, failed = law.solve(sim.probe, desired)
-        g = sim.rate() - desired - e[0, 0]
-        assert not failed.any()
-        assert abs(g) <= law.tol or (e[0, 0] == 0.0 and g < 0.0)
+    a, d, m = sim.arm, sim.engine.data, sim.model
+    worst = []
+
+    def check(law, k, theta0):
+        v1, p1 = d.qvel[a.p1], d.qpos[a.p1]
+        theta1 = np.arccos(1.0 - p1 / p.wall_thickness_m)
+        applied = d.qfrc_applied[a.p1] - (m.dof_damping[a.p1] - p.slide_damping) * v1
+        lever = p.wall_thickness_m * np.sin(theta0)
+        paper = -(k[0, 0, 0] * theta1 / max(lever, 1e-12) + k[0, 0, 1] * p1)
+        if k[0, 0].any():
+            per_e = p.pin_gain * theta1 / lever + p.slide_gain * p1
+            worst.append(abs(applied - paper) / per_e)
+        else:
+            assert applied == 0.0
+
+    sim.run_law("both", 720, check)
+    assert len(worst) > 600 and max(worst) <= 2e-6  # cm/h; theta1 vs theta(p1): second order
 
 
-@pytest.mark.parametrize("nsim", [1, 3])
-def test_law_takes_the_stiff_side_of_a_jump_and_counts_it(nsim):
-    """A rate that jumps down at e = 0.5 (a contact event inside the step) has no root; the
-    law closes its bracket on the jump and keeps the side where the rate obeys the bound."""
-    law = ImplicitLaw(1, nsim=nsim)
-
-    def probe(e, ids):
-        return np.where(e < 0.5, 1.0, 0.0)
-
-    e, failed = law.solve(probe, 0.2)
-    assert not failed.any()
-    np.testing.assert_allclose(e, 0.5, rtol=1e-9)
-    assert (e >= 0.5).all()  # the stiff side: g < 0 there
-    assert (law.discontinuities == 1).all()
+def on_off_state(q_rad: float, rate_cm_per_h: float, t: float = 3600.0) -> Observation:
+    p1 = 0.0225 * (1 - np.cos(q_rad))
+    return Observation(np.array([t]), np.array([10.0]), np.array([[[q_rad, p1, 0.0, -q_rad]]]),
+                       np.array([[[0.0, rate_cm_per_h / C, 0.0, 0.0]]]), np.zeros((1, 1)), np.zeros((1, 0)))
 
 
-def test_law_solves_a_smooth_root_without_counting_a_jump():
-    law = ImplicitLaw(1, nsim=2)
-    e, failed = law.solve(lambda e, ids: 1.0 - 3.0 * e, np.array([0.2, 0.4]))
-    np.testing.assert_allclose(e[:, 0], [0.2, 0.15], atol=1e-6)  # 1 - 3e - d - e = 0
-    assert not failed.any() and (law.discontinuities == 0).all()
+def test_an_arm_whose_clamp_flips_back_takes_the_soft_side_and_counts_it():
+    """A step whose end state contradicts both guesses (e > 0 with the spring off, e < 0 with
+    it on: a contact coming or going inside the step) is taken clamped, K = 0, once counted."""
+    law = rate_feedback.LAW.start([defaults("quarter")], "pin", 1)
+    ids, desired = np.ones(1, dtype=bool), float(law.desired_cm_per_h(np.array([3600.0]))[0])
+    law.passive(on_off_state(0.3, 0.0), ids)
+    k, redo = law.settle(on_off_state(0.3, desired + 0.1), ids)  # off, but e > 0: on
+    assert redo[0] and law.on[0, 0]
+    law.passive(on_off_state(0.3, 0.0), ids)
+    k, redo = law.settle(on_off_state(0.3, desired - 0.1), ids)  # on, but e < 0: clamp again
+    assert redo[0] and not law.on[0, 0]
+    law.passive(on_off_state(0.3, 0.0), ids)
+    k, redo = law.settle(on_off_state(0.3, desired + 0.1), ids)  # wrong again: the soft side
+    assert not redo[0] and not law.on[0, 0] and (k == 0.0).all()
+    assert law.discontinuities[0] == 1
+    law.passive(on_off_state(0.3, 0.0, 3610.0), ids)  # the next step starts afresh
+    k, redo = law.settle(on_off_state(0.3, desired + 0.1, 3610.0), ids)
+    assert redo[0] and law.discontinuities[0] == 1
 
 
 @pytest.mark.parametrize("model,changes", [("quarter", {"max_time_h": 3.0}),
-                                           ("full", {"controller": "shared", "max_time_h": 3.0}),
                                            ("full", {"max_time_h": 3.0})])
-def test_scalar_path_is_the_vectorised_iteration_bit_for_bit(monkeypatch, model, changes):
-    """One e of one induction runs in plain floats, and one induction's coupled arms without
-    the batch's masks (benchmarks/bench_law.py: faster); each must be the same iteration,
-    not an approximation of it."""
+def test_scalar_path_is_the_vectorised_law_bit_for_bit(monkeypatch, model, changes):
+    """One induction's law runs in plain floats; it must be the same arithmetic as the
+    batch's arrays, not an approximation of it."""
     p = defaults(model).replace(**changes)
     fast = simulate(p, "both", model)
-    monkeypatch.setattr(ImplicitLaw, "scalar_path", False)
+    monkeypatch.setattr(PerArm, "scalar_path", False)
     slow = simulate(p, "both", model)
     for name in fast.columns:
         assert np.array_equal(fast[name], slow[name]), name
     assert fast.summary["max_k1_Nm_per_rad"] == slow.summary["max_k1_Nm_per_rad"]
     assert fast.summary["controller_probes_per_step"] == slow.summary["controller_probes_per_step"]
+
+
+def test_one_mujoco_step_per_step_on_the_quarter_model():
+    """The law is solved inside MuJoCo's step: a step is taken again only where an arm's
+    clamp flips or the linearisation is off (issue: at most 1.05 steps a step)."""
+    for scenario in ("pin", "slide", "both"):
+        run = simulate(defaults("quarter"), scenario)
+        assert run.summary["controller_probes_per_step"] <= 1.05, scenario
+
+
+def test_the_shared_controller_is_the_per_arm_one_when_the_arms_move_alike():
+    """Tip load: the four arms are alike, so one e on their mean rate is each arm's own e;
+    the shared law (secant iterations, a step again per iterate) must find the same run."""
+    p = defaults("full").replace(device="tip", max_time_h=4.0)
+    per_arm = simulate(p, "pin", "full")
+    shared = simulate(p.replace(controller="shared"), "pin", "full")
+    np.testing.assert_allclose(shared["dilation_cm"], per_arm["dilation_cm"], atol=1e-4)
+    np.testing.assert_allclose(shared["k1_Nm_per_rad"], per_arm["k1_Nm_per_rad"],
+                               atol=2e-3 * per_arm["k1_Nm_per_rad"].max())

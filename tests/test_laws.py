@@ -56,13 +56,14 @@ def test_open_loop_replay_with_a_balloon_tracks_four_hours_then_departs(tmp_path
     assert again["balloon_z_cm"][at_end] > 1.0  # pushed back up into the uterus
 
 
-def test_a_schedule_sampled_every_step_replays_the_balloon_until_the_steps_split(tmp_path):
-    """Sampled every step, the springs replay the run to the last minutes; there the run's
-    steps were split and the law set the springs of each substep, which the 10 s rows do not
-    hold (docs/laws.md)."""
+def test_a_schedule_sampled_every_step_replays_the_balloon_run_for_hours(tmp_path):
+    """Sampled every step, the springs replay the run to 1e-3 cm for three hours: what is
+    left is the run's law tolerance (its K holds the rate to 1e-6 cm/h, its force acts in the
+    step as a damping on P1, laws/rate_feedback.py), which the open loop, with nothing to
+    correct it, then amplifies: it departs in the fourth hour (docs/laws.md)."""
     run, again, err = replay("full", "pin", tmp_path / "run", sample_interval_s=10.0)
     t_h = again["time_s"] / 3600
-    assert err[t_h <= run.summary["expulsion_time_h"] - 0.1].max() <= 0.02
+    assert err[t_h <= 3.0].max() <= 1e-3
 
 
 def test_a_constant_spring_holds_the_quasi_static_balance(tmp_path):

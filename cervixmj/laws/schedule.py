@@ -1,6 +1,6 @@
 """K1(t) and K2(t) given as data: the paper's "any arbitrary trajectory of compliance values
 versus time", read from a CSV file and interpolated linearly in time (held at the first and
-last values outside it). No feedback, so one step per step and no probes.
+last values outside it). No feedback: a stiffness per step, never a step taken again.
 
 The file has ``time_s, k1_Nm_per_rad, k2_N_per_m``; a previous run's trajectory.csv has
 these columns too, so a run's springs can be replayed. Where the file has per-arm columns
@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cervixmj import control
-from cervixmj.laws import LawRun, Probe, TissueLaw
+from cervixmj.laws.base import LawRun, Observation, Passive, TissueLaw
 from cervixmj.laws.paper_tissue import PAPER_TISSUE_CSV
 from cervixmj.parameter import Bounds, ParameterError, files_checked, one_line, param
 
@@ -89,7 +89,7 @@ def arm_columns(table: dict[str, np.ndarray], n_arms: int) -> np.ndarray:
 
 class _Run(LawRun):
     def __init__(self, params: Sequence[Params], scenario: str, n_arms: int):
-        super().__init__(len(params))
+        super().__init__(len(params), n_arms)
         mask = np.array(control.controlled(scenario), dtype=float)
         self.tables = []
         for p in params:
@@ -97,6 +97,7 @@ class _Run(LawRun):
             self.tables.append((table["time_s"], arm_columns(table, n_arms) * mask))
         self.shape = (n_arms, 2)
         self.table: np.ndarray | None = None  # K at every step (steps x nsim x n_arms x 2)
+        self.k = np.zeros((self.nsim, *self.shape))  # of the step being taken
 
     def plan(self, t_steps: np.ndarray) -> None:
         """K at every step time, interpolated once per spring rather than once a step."""
@@ -110,18 +111,23 @@ class _Run(LawRun):
     def desired_cm_per_h(self, t_s: np.ndarray) -> np.ndarray:
         return np.full(np.shape(t_s), np.nan)  # no set point: the springs are given
 
-    def springs(self, t_s: np.ndarray, desired: np.ndarray, probe: Probe, ids: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def springs(self, obs: Observation) -> np.ndarray:
         # step n is at n x timestep (weight 0 on the next row: row n exactly); a substep's
         # time falls between two rows
-        x = np.asarray(t_s) / self.step_s
+        x = np.asarray(obs.t_s) / self.step_s
         n = np.clip(np.floor(x + 1e-9).astype(int), 0, len(self.table) - 2)
         w = np.clip(x - n, 0.0, 1.0)[:, None, None]
         rows = np.arange(self.nsim)
-        k = (1.0 - w) * self.table[n, rows] + w * self.table[n + 1, rows]
-        k = np.where(ids[:, None, None], k, 0.0)
-        probe(k, ids)
-        return k, np.zeros(self.nsim, dtype=bool)
+        return (1.0 - w) * self.table[n, rows] + w * self.table[n + 1, rows]
+
+    def passive(self, obs: Observation, ids: np.ndarray) -> Passive:
+        self.k = np.where(ids[:, None, None], self.springs(obs), 0.0)
+        out = Passive.zeros(self.nsim, self.shape[0])
+        out.stiffness[:] = self.k
+        return out
+
+    def settle(self, after: Observation, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.k, np.zeros(self.nsim, dtype=bool)
 
 
 class Schedule(TissueLaw):

@@ -23,7 +23,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from cervixmj import control, devices, variants
+from cervixmj import control, devices, kinematics, variants
+from cervixmj.engine import Single, Springs
+from cervixmj.laws.base import Observation, Passive
 from cervixmj.model import MODELS_DIR
 from cervixmj.outputs import atomic_write, csv_text
 from cervixmj.parameter import ParameterError
@@ -38,6 +40,7 @@ from cervixmj.phantom.protocol import (
     ProtocolError,
     receive,
 )
+from cervixmj.simulation import law_step
 
 BENCH_XML = MODELS_DIR / "phantom_bench.xml"
 N_ARMS = 4
@@ -223,7 +226,7 @@ class _BenchSession:
         self.every = command_every
         self.sent_s = 0.0
         p = hw.p
-        self.stop_m = p.full_dilation_cm / 200.0 - p.initial_opening_m
+        self.stop_m = kinematics.p1_at_dilation(p.full_dilation_cm, p.initial_opening_m)
         self.max_s = p.max_time_h * 3600.0
         self.latency_s: list[float] = []  # from sending a state to holding its answer
 
@@ -307,14 +310,15 @@ def _summary(hw: Hardware, p: Params, end: Stopped, session: _BenchSession, wall
 
 
 class PredictiveController(PhantomController):
-    """PhantomController's law for hardware: the same rate-feedback law (the LawRun of
-    ``laws.get("rate_feedback")``), solved on a prediction from the measured state.
+    """PhantomController's law for hardware: the same rate-feedback law object, solved on a
+    prediction from the measured state by the simulator's own step (simulation.law_step on
+    an engine.Single).
 
     Why: PhantomController evaluates the law on the measured rate, explicitly. On the
     bench that loop has a gain of hundreds per cycle (docs/numerics.md's naive loop, here with
     the motors' inertia): measured on a D = 30 s induction, the arms stall at 0.008 cm of
     dilation where the simulation is at 0.99 cm after 5 s (docs/phantom-bench.md). The
-    simulator's law is implicit: it probes the step ahead. This controller does the same on
+    simulator's law is implicit: it is solved in the step ahead. This controller does the same on
     its own copy of the simulated model: it puts the measured arm angles into it (each arm's
     P1, P2 and R2 follow from R1 through the loop closure, Eq. 4; R1's encoder resolves the
     opening far finer than P1's), carries the model's own velocities from one call to the
@@ -329,33 +333,39 @@ class PredictiveController(PhantomController):
                  control_rate_hz: float = CONTROL_RATE_HZ):
         super().__init__(params, scenario, model, control_rate_hz)
         variant = variants.get(model)
-        self._model = variant.build(params.replace(timestep_s=self.period_s))
-        binding = devices.get(params.device).bind(self._model, variant)
+        model_ = variant.build(params.replace(timestep_s=self.period_s))
+        binding = devices.get(params.device).bind(model_, variant)
         if binding.state_names:  # a balloon: a body of its own, which the bench does not measure
             raise ParameterError(f"parameter device = {params.device!r}: the bench's controller "
-                                 "predicts only a load without a state of its own ('tip'); the "
+                                 "predicts only a load without a state of its own; the "
                                  "bench measures no balloon")
-        self._data = mujoco.MjData(self._model)
-        arms = variant.arms(self._model)
+        self._engine = Single([model_])
+        arms = variant.arms(model_)
         self._q = np.array([[a.r1, a.p1, a.p2, a.r2] for a in arms]).T  # qpos = dof addresses
-        self._springs = np.array([[a.jnt_r1, a.jnt_p1] for a in arms])
+        self._springs = Springs.of(model_, np.array([[a.jnt_r1, a.jnt_p1] for a in arms]))
         self._load, self._share = binding.actuators, binding.share
-        self._saved = np.empty(mujoco.mj_stateSize(self._model, _STATE))
-        self._velocity = np.zeros(self._model.nv)
+        self._velocity = np.zeros(model_.nv)
+        qadr = self._q.T
+        data = self._engine.data
+        self._seen = Observation(np.zeros(1), np.array([self.period_s]), data.qpos[qadr][None],
+                                 data.qvel[qadr][None], np.zeros((1, self.n_arms)), np.zeros((1, 0)))
+        self._qadr = qadr
 
     def _place(self, measured_q: np.ndarray, t: float) -> None:
-        """The model at the measured angles, with its own velocities, at time ``t``."""
-        theta, l, d = measured_q[0::2], self.params.wall_thickness_m, self._data
+        """The model at the measured angles (Eq. 4 for the joints no motor measures finely),
+        with its own velocities, at time ``t``."""
+        theta, l, d = measured_q[0::2], self.params.wall_thickness_m, self._engine.data
         r1, p1, p2, r2 = self._q
         d.qpos[r1], d.qpos[r2] = theta, -theta
-        d.qpos[p1], d.qpos[p2] = l * (1.0 - np.cos(theta)), l * np.sin(theta)
+        d.qpos[p1] = kinematics.opening_radius(theta, l, 0.0)
+        d.qpos[p2] = kinematics.effacement(theta, l)
         d.qvel[:] = self._velocity
         d.time = t
 
-    def _step(self, k: np.ndarray, load_N: float) -> None:
-        self._model.jnt_stiffness[self._springs] = k.reshape(-1, 2)
-        self._data.ctrl[self._load] = load_N
-        mujoco.mj_step(self._model, self._data)
+    def _observe(self) -> Observation:
+        d, seen = self._engine.data, self._seen
+        seen.q, seen.qdot = d.qpos[self._qadr][None], d.qvel[self._qadr][None]
+        return seen
 
     def _load_N(self, t_s: float) -> float:
         """The load on each arm at the end of a step ending at ``t_s``, as the simulator's loop sets it."""
@@ -365,22 +375,21 @@ class PredictiveController(PhantomController):
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         q = self._vector(measured_q, "measured_q")
         self._vector(measured_qdot, "measured_qdot")  # checked; the model's velocities are used
-        m, d, h = self._model, self._data, self.period_s
+        engine, h, ids = self._engine, self.period_s, self._ids
         self._place(q, t)
-        self._step(self.stiffness, self._load_N(t + h))  # the previous command acts until t + h
-        self._velocity[:] = d.qvel  # where the next call starts from
+        # the previous command acts until t + h: its springs, no law in the loop
+        engine.ctrl[0, self._load] = self._load_N(t + h)
+        engine.set_passive(self._springs, Passive(self.stiffness.reshape(1, -1, 2), None, None, None), ids)
+        engine.save(ids)
+        engine.step(ids)
+        self._velocity[:] = engine.data.qvel  # where the next call starts from
         t_end = np.array([t + 2.0 * h])
-        mujoco.mj_getState(m, d, self._saved, _STATE)
-        desired = self._law.desired_cm_per_h(t_end)
-        self.desired_cm_per_h = float(desired[0])
-        p1, load = self._q[1], self._load_N(float(t_end[0]))
+        self.desired_cm_per_h = float(self._law.desired_cm_per_h(t_end)[0])
+        engine.ctrl[0, self._load] = self._load_N(float(t_end[0]))
+        engine.save(ids)
+        self._seen.t_s = t_end
 
-        def probe(k: np.ndarray, ids: np.ndarray) -> np.ndarray:
-            mujoco.mj_setState(m, d, self._saved, _STATE)
-            self._step(k[0], load)
-            return (d.qvel[p1] * control.M_PER_S_TO_CM_PER_H)[None, :]
-
-        k, failed = self._law.springs(t_end, desired, probe, self._ids)
+        k, failed, _ = law_step(engine, self._law, self._springs, self._observe, ids)
         if failed.any():
             raise RuntimeError(f"rate-feedback law did not converge at t = {t:g} s")
         self.stiffness = k[0].reshape(-1).copy()

@@ -1,8 +1,10 @@
 """The live form of the motor commands: the rate-feedback tissue law run on measured joint
 states, as a phantom's motor controller would run it, one call per control period.
 
-It wraps the very law the simulator runs (``laws.get("rate_feedback")``, cervixmj/laws/):
-the simulator's probe steps MuJoCo, this one returns what the encoders measured.
+It runs the very law object the simulator runs (cervixmj/laws/rate_feedback.py), through
+the same contract (cervixmj/laws/base.py): the simulator hands the law's damping and bias
+to MuJoCo and steps; on hardware nothing can be stepped again, so the motors hold the
+springs the law reads off the measured state (``LawRun.springs``).
 """
 
 from __future__ import annotations
@@ -11,7 +13,9 @@ import dataclasses
 
 import numpy as np
 
-from cervixmj import control, laws, variants
+from cervixmj import kinematics, variants
+from cervixmj.laws import rate_feedback
+from cervixmj.laws.base import Observation
 from cervixmj.parameter import ParameterError
 from cervixmj.params import Params
 
@@ -71,7 +75,7 @@ class PhantomController:
         self.motors = motors(model)
         self.n_arms = len(self.motors) // 2
         self.period_s = 1.0 / control_rate_hz
-        self._law = laws.get("rate_feedback").start([params], scenario, self.n_arms)
+        self._law = rate_feedback.LAW.start([params], scenario, self.n_arms)
         self._ids = np.ones(1, dtype=bool)
         #: B per motor: the dampers the motors replace
         self.damping = np.tile([params.pin_damping, params.slide_damping], self.n_arms)
@@ -85,21 +89,22 @@ class PhantomController:
     def impedance(self, measured_q: np.ndarray, measured_qdot: np.ndarray, t: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(stiffness, damping, q_ref) per motor at time ``t`` [s] for the measured state."""
-        qdot = self._vector(measured_qdot, "measured_qdot")
-        self._vector(measured_q, "measured_q")
-        rates = (qdot[1::2] * control.M_PER_S_TO_CM_PER_H)[None, :]  # each arm's P1, cm/h
-        t_s = np.array([float(t)])
-        desired = self._law.desired_cm_per_h(t_s)
-        self.desired_cm_per_h = float(desired[0])
-
-        def probe(k: np.ndarray, ids: np.ndarray) -> np.ndarray:
-            return rates  # measured, whatever K: the law evaluated on the state as it is
-
-        k, failed = self._law.springs(t_s, desired, probe, self._ids)
-        if failed.any():  # cannot happen for a fixed rate; say so rather than send garbage
-            raise RuntimeError(f"rate-feedback law found no K at t = {t:g} s")
-        self.stiffness = k[0].reshape(-1).copy()  # K1, K2 of arm 0, then arm 1, ...
+        obs = self.observation(self._vector(measured_q, "measured_q"),
+                               self._vector(measured_qdot, "measured_qdot"), t)
+        self.desired_cm_per_h = float(self._law.desired_cm_per_h(obs.t_s)[0])
+        self.stiffness = self._law.springs(obs)[0].reshape(-1).copy()  # K1, K2 of arm 0, ...
         return self.stiffness, self.damping, self.q_ref
+
+    def observation(self, q: np.ndarray, qdot: np.ndarray, t: float) -> Observation:
+        """The law's view of a measured state (motor order): each arm's P2 and R2, which no
+        motor drives, follow from R1 through the loop closure (Eq. 4)."""
+        theta, p1, omega = q[0::2], q[1::2], qdot[0::2]
+        l = self.params.wall_thickness_m
+        arm_q = np.stack([theta, p1, kinematics.effacement(theta, l), -theta], axis=-1)[None]
+        arm_qdot = np.stack([omega, qdot[1::2], l * np.cos(theta) * omega, -omega], axis=-1)[None]
+        zero = np.zeros((1, self.n_arms))
+        return Observation(np.array([float(t)]), np.array([self.period_s]), arm_q, arm_qdot, zero,
+                           np.zeros((1, 0)))
 
     def step(self, measured_q: np.ndarray, measured_qdot: np.ndarray, t: float) -> np.ndarray:
         """Efforts per motor (N m on R1, N on P1): tau = -K (q - q_ref) - B qdot."""
