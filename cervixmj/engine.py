@@ -124,7 +124,8 @@ class Single:
 
     def set_passive(self, springs: Springs, passive: Passive, ids: np.ndarray) -> None:
         self._passives.set(springs, passive, 0)
-        self._bias[springs.dofs] = self._applied[springs.dofs] = 0.0 if passive.bias is None else passive.bias[0]
+        bias = 0.0 if passive.bias is None else passive.bias[0]
+        self._bias[springs.dofs] = self._applied[springs.dofs] = bias
 
     def clock(self) -> np.ndarray:
         """Simulated time of each induction (MuJoCo sets it back to 0 when it resets a run)."""
@@ -188,7 +189,8 @@ class Batched:
         for i in np.nonzero(ids)[0]:
             self._passives[i].set(springs, passive, i)
         rows = np.nonzero(ids)[0]
-        self._bias[rows[:, None, None], springs.dofs[None]] = 0.0 if passive.bias is None else passive.bias[rows]
+        bias = 0.0 if passive.bias is None else passive.bias[rows]
+        self._bias[rows[:, None, None], springs.dofs[None]] = bias
 
     def clock(self) -> np.ndarray:
         return self._time
