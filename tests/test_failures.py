@@ -34,12 +34,17 @@ def one_line_error(capsys, code_expected: int, argv) -> str:
 
 
 # 1. In-range values that diverge must fail loudly, with the likely cause.
-@pytest.mark.parametrize("damping,fragment", [("1e-9", "diverged"), ("0.01", "physical bounds")])
-def test_a_run_that_leaves_its_bounds_fails_with_exit_1_and_the_cause(tmp_path, capsys, damping,
+@pytest.mark.parametrize("sets,fragment", [
+    # no armature and a long step: MuJoCo itself blows up and resets the state
+    (["pin_damping=1e-9", "armature_time_s=0", "timestep_s=60"], "simulation diverged"),
+    (["pin_damping=1e-9"], "physical bounds"),  # the loop drifts open within one step
+    (["pin_damping=0.01"], "physical bounds"),
+])
+def test_a_run_that_leaves_its_bounds_fails_with_exit_1_and_the_cause(tmp_path, capsys, sets,
                                                                       fragment):
     out = tmp_path / "o"
-    err = one_line_error(capsys, 1, ["simulate", "--scenario", "slide", "--set", f"pin_damping={damping}",
-                                     "--out", str(out)])
+    argv = ["simulate", "--scenario", "slide", *(a for s in sets for a in ("--set", s)), "--out", str(out)]
+    err = one_line_error(capsys, 1, argv)
     assert err.startswith("cervixmj: run failed:") and fragment in err
     assert "too little inertia regularisation for the timestep" in err and "timestep_s <=" in err
     assert not out.exists()
@@ -61,7 +66,7 @@ def test_a_diverging_sweep_point_is_its_own_error_row(tmp_path):
     rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
     assert rows[0]["status"] == "ok"
     assert rows[1]["status"].startswith("RuntimeError: run left its physical bounds")
-    assert rows[2]["status"].startswith("RuntimeError: simulation diverged")
+    assert rows[2]["status"].startswith("RuntimeError: run left its physical bounds")
     assert all("\n" not in r["status"] for r in rows)
 
 
@@ -186,8 +191,8 @@ def test_malformed_config_files_and_values_exit_2(tmp_path, capsys):
 def test_mujoco_warnings_go_to_the_run_not_the_working_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(RuntimeError, match="MuJoCo: Nan, Inf or huge value"):
-        # (MuJoCo 4.1: with the default armature the loop-closure check stops the run first)
-        simulate(defaults("quarter").replace(pin_damping=1e-9, armature_time_s=1e-6,
+        # (with an armature, or a 10 s step, the loop-closure check stops the run first)
+        simulate(defaults("quarter").replace(pin_damping=1e-9, armature_time_s=0.0, timestep_s=60.0,
                                              max_time_h=0.5), "slide")
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
 

@@ -108,7 +108,9 @@ class PerArm(_Law):
     Which arms are on (e > 0) is guessed from the step before; an arm the end state
     contradicts is flipped and the step taken again; one wrong again after its flip has no
     consistent state in this step (a contact jumping inside it) and takes the soft side,
-    clamped, counted in ``discontinuities``. One induction alone runs the same arithmetic
+    clamped, counted in ``discontinuities``, as is a step still inconsistent after
+    ``max_tries``, which is accepted as it is: the run's own checks (physical bounds,
+    divergence) judge what comes of it, as they judge any step. One induction alone runs the same arithmetic
     on floats (``_passive_one``, ``_settle_one``): most of a run's time was numpy's overhead
     on arrays of four."""
 
@@ -125,6 +127,7 @@ class PerArm(_Law):
         self.on = np.zeros((n, n_arms), dtype=bool)  # arms whose spring is not clamped
         self.flipped = np.zeros((n, n_arms), dtype=bool)  # in the present step
         self.cycled = np.zeros(n, dtype=bool)
+        self.tries = np.zeros(n, dtype=int)  # of the present step
         self.v = np.zeros((n, n_arms))  # the P1 speed linearised about
         self.fresh = np.ones(n, dtype=bool)  # the next passive() starts a step
         self.q0 = np.zeros((n, n_arms, 2))  # R1, P1 at the start of the step being taken
@@ -184,17 +187,22 @@ class PerArm(_Law):
         f, _, per_e, _ = _force(self.q0[..., 0], self.q0[..., 1], v1, self.h[:, None], self.r_d[:, None],
                                 self.l, self.gains[..., 0], self.gains[..., 1], ARRAYS)
         applied = self.applied.bias[..., 1] - self.applied.damping[..., 1] * v1  # = -f~(v1)
-        off_by = np.abs(applied + f) / np.maximum(per_e, 1e-300)  # in e: cm/h
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged run: its checks say so
+            off_by = np.abs(applied + f) / np.maximum(per_e, 1e-300)  # in e: cm/h
         tol = np.maximum(self.tol_cm_per_h, self.rel_tol * np.abs(self.r_d))[:, None]
         newton = ids[:, None] & self.on & ~wrong & (off_by > tol)
         self.v = np.where(newton, v1, self.v)
         self.on = np.where(flip, e > 0.0, self.on & ~clamp)
         self.flipped |= flip | clamp
         self.cycled |= cycling.any(axis=1)
+        self.tries += ids
         redo = (flip | clamp | newton).any(axis=1)
+        last = redo & (self.tries >= self.max_tries - 1)  # accepted as it is (the docstring)
+        self.cycled |= last
+        redo &= ~last
         done = ids & ~redo
         self.discontinuities += done & self.cycled
-        self.flipped[done], self.cycled[done], self.fresh[done] = False, False, True
+        self.flipped[done], self.cycled[done], self.fresh[done], self.tries[done] = False, False, True, 0
         return self.gains * (np.maximum(e, 0.0) * self.on)[..., None], redo
 
     def _settle_one(self, after: Observation) -> tuple[np.ndarray, np.ndarray]:
@@ -223,10 +231,13 @@ class PerArm(_Law):
             cycled = cycled or cycling
             redo = redo or flip or clamp
             k[a, 0], k[a, 1] = (g1 * e, g2 * e) if (on[a] and e > 0.0) else (0.0, 0.0)
+        self.tries[0] += 1
+        if redo and self.tries[0] >= self.max_tries - 1:  # accepted as it is (as above)
+            redo, cycled = False, True
         self.cycled[0] = cycled
         if not redo:
             self.discontinuities[0] += cycled
-            flipped[:], self.cycled[0], self.fresh[0] = False, False, True
+            flipped[:], self.cycled[0], self.fresh[0], self.tries[0] = False, False, True, 0
         return self.k, (_REDO if redo else _DONE)
 
     def snapshot(self) -> object:
