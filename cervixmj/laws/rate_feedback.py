@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cervixmj import control
-from cervixmj.laws import LawRun, Probe, TissueLaw
+from cervixmj.laws.base import LawRun, Probe, TissueLaw
 from cervixmj.parameter import Bounds, param
 
 if TYPE_CHECKING:

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cervixmj import control
-from cervixmj.laws import LawRun, Probe, TissueLaw
+from cervixmj.laws.base import LawRun, Probe, TissueLaw
 from cervixmj.laws.paper_tissue import PAPER_TISSUE_CSV
 from cervixmj.parameter import Bounds, ParameterError, files_checked, one_line, param
 
