@@ -391,11 +391,12 @@ def _params() -> None:
 
 
 def _tissue(args: argparse.Namespace) -> None:
-    from cervixmj.laws import paper_tissue
+    from cervixmj import tissue
     from cervixmj.outputs import check_out_file
 
     out = check_out_file(args.out, (".csv",))
-    print(f"paper's tissue (quarter model, pin, defaults, every step) -> {paper_tissue.write(out)}")
+    print(f"paper's tissue ({variants.PAPER_MODEL} model, pin, defaults, every step) -> "
+          f"{tissue.write(out)}")
 
 
 def _view(args: argparse.Namespace) -> None:

@@ -31,6 +31,13 @@ from cervixmj.parameter import Bounds, Param, ParameterError, declared, lookup, 
 if TYPE_CHECKING:
     from cervixmj.params import Params
 
+#: The paper's model (one quarter arm): a run's default, and the model that ``reproduce``,
+#: the reference ODE (reference.py) and the paper's tissue (tissue.py) are of.
+PAPER_MODEL = "quarter"
+#: The whole cervix around a device: the default of what shows a device (render, view), of
+#: sensitivity studies, and the model the phantom bench mirrors (four arms).
+WHOLE_MODEL = "full"
+
 
 @dataclasses.dataclass(frozen=True)
 class Variant:

@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
-from cervixmj.devices import Binding
+from cervixmj.devices.base import Binding
 from cervixmj.devices.rigid_balloon import (
     COLOR,
     GAP_M,

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
-from cervixmj.devices import Binding, Device
+from cervixmj.devices.base import Binding, Device
 from cervixmj.drawing import add_capsule, hours_minutes
 from cervixmj.model import MODELS_DIR, UTERUS_INCLINE_DEG, attach_fragment
 from cervixmj.parameter import Bounds, ParameterError, param

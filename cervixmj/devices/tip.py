@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from cervixmj.devices import Binding, Device
+from cervixmj.devices.base import Binding, Device
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
