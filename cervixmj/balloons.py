@@ -1,14 +1,16 @@
 """Testing balloon geometries side by side: each geometry under each traction and each
 tissue law, one table.
 
-The default set is the issue's: 30, 60 and 80 mL rigid spheres, a prolate (axial/radial 1.5)
-and an oblate (0.67) 30 mL ellipsoid, and 30, 60 and 80 mL deformable balloons (water in an
-elastic membrane), each pulled with 0.25, 0.5 and 1 kg, under both laws:
-``rate_feedback`` (how much softening each device needs to hold the paper's rate) and
-``schedule`` on its default, the paper's tissue (how each device fares in the same tissue).
-A config file may replace it with a ``[balloons]`` table: ``geometries`` (a list of inline
-tables of balloon parameters, ``device`` included), ``traction_kg`` and ``tissue_laws``
-(lists).
+The devices compared are those that have columns in this table (``Device.table_columns``).
+The default set is each one's ``table_geometries`` (the issue's: 30, 60 and 80 mL rigid
+spheres, a prolate (axial/radial 1.5) and an oblate (0.67) 30 mL ellipsoid, and 30, 60 and
+80 mL deformable balloons, water in an elastic membrane), each pulled with 0.25, 0.5 and
+1 kg, under every tissue law: rate feedback (how much softening each device needs to hold
+the paper's rate) and the schedule on its default, the paper's tissue (how each device
+fares in the same tissue). A config file may replace it with a ``[balloons]`` table:
+``geometries`` (a list of inline tables of balloon parameters, ``device`` included),
+``traction_kg`` and ``tissue_laws`` (lists). The runs are of the whole cervix
+(``variants.WHOLE_MODEL``).
 """
 
 from __future__ import annotations
@@ -17,28 +19,25 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from cervixmj import clinic, devices, figures, laws
-from cervixmj.devices import rigid_balloon
-from cervixmj.outputs import write_run, write_table
+from cervixmj import clinic, devices, figures, laws, variants
+from cervixmj.outputs import atomic_write, write_run, write_table
 from cervixmj.parameter import one_line
 from cervixmj.params import ParameterError, Params
 from cervixmj.simulation import simulate
 from cervixmj.trajectory import first_crossing_time
 
 G = 9.81
-DEFAULT_GEOMETRIES: tuple[dict[str, Any], ...] = (
-    {"balloon_shape": "sphere", "balloon_fill_ml": 30.0},
-    {"balloon_shape": "sphere", "balloon_fill_ml": 60.0},
-    {"balloon_shape": "sphere", "balloon_fill_ml": 80.0},
-    {"balloon_shape": "ellipsoid", "balloon_fill_ml": 30.0, "balloon_aspect": 1.5},
-    {"balloon_shape": "ellipsoid", "balloon_fill_ml": 30.0, "balloon_aspect": 0.67},
-    {"device": "deformable_balloon", "balloon_fill_ml": 30.0},
-    {"device": "deformable_balloon", "balloon_fill_ml": 60.0},
-    {"device": "deformable_balloon", "balloon_fill_ml": 80.0},
-)
 DEFAULT_TRACTION_KG = (0.25, 0.5, 1.0)
-DEFAULT_LAWS = ("rate_feedback", "schedule")
-BALLOON_DEVICES = ("rigid_balloon", "deformable_balloon")
+
+
+def compared() -> tuple[str, ...]:
+    """The devices this table compares: those with columns in it."""
+    return devices.REGISTRY.names(lambda d: bool(d.table_columns))
+
+
+def default_geometries() -> list[dict[str, Any]]:
+    """Every compared device's default rows, in registry order."""
+    return [dict(g) for name in compared() for g in devices.get(name).table_geometries]
 
 
 def label(geometry: Mapping[str, Any]) -> str:
@@ -65,23 +64,23 @@ def plan(config: Mapping[str, Any] | None) -> tuple[list[dict[str, Any]], list[f
     if unknown:
         raise ParameterError(f"[balloons] key {sorted(unknown)[0]!r}: expected geometries, traction_kg, "
                              "tissue_laws")
-    tissue_laws = table.get("tissue_laws", list(DEFAULT_LAWS))
+    tissue_laws = table.get("tissue_laws", list(laws.REGISTRY))
     if not isinstance(tissue_laws, list) or not tissue_laws or not all(
             isinstance(name, str) and name in laws.REGISTRY for name in tissue_laws):
         raise ParameterError(f"[balloons] tissue_laws = {tissue_laws!r}: must be a non-empty list of "
                              f"{', '.join(laws.REGISTRY)}")
-    geometries = table.get("geometries", list(DEFAULT_GEOMETRIES))
+    geometries = table.get("geometries", default_geometries())
     tractions = table.get("traction_kg", list(DEFAULT_TRACTION_KG))
     if not isinstance(geometries, list) or not geometries or not all(isinstance(g, dict) for g in geometries):
         raise ParameterError("[balloons] geometries: must be a non-empty list of inline tables")
     if not isinstance(tractions, list) or not tractions or not all(
             isinstance(t, int | float) and not isinstance(t, bool) and 0 <= t <= 10 for t in tractions):
         raise ParameterError("[balloons] traction_kg: must be a non-empty list of numbers in [0, 10]")
-    owned = {s.name for d in BALLOON_DEVICES for s in devices.get(d).parameters} | {"device"}
+    owned = {s.name for d in compared() for s in devices.get(d).parameters} | {"device"}
     for g in geometries:
-        if g.get("device", "rigid_balloon") not in BALLOON_DEVICES:
+        if "device" in g and g["device"] not in compared():
             raise ParameterError(f"[balloons] geometries: device = {g['device']!r}: must be one of "
-                                 f"{', '.join(BALLOON_DEVICES)}")
+                                 f"{', '.join(compared())}")
         for key in g:
             if key not in owned:
                 raise ParameterError(f"[balloons] geometries: {key!r} is not a balloon parameter "
@@ -94,7 +93,7 @@ def plan(config: Mapping[str, Any] | None) -> tuple[list[dict[str, Any]], list[f
 
 def _row(geometry: Mapping[str, Any], kg: float, p: Params) -> dict[str, Any]:
     return {"balloon": label(geometry), "tissue_law": p.tissue_law, "traction_kg": kg,
-            "traction_N": p.traction_total_N, "radial_diameter_cm": 200 * rigid_balloon.semi_axes_m(p)[0]}
+            "traction_N": p.traction_total_N, **devices.get(p.device).table_fields(p)}
 
 
 def _number(value: Any) -> float:
@@ -102,24 +101,24 @@ def _number(value: Any) -> float:
 
 
 def run_all(base: Params, geometries: Sequence[Mapping[str, Any]], traction_kg: Sequence[float],
-            out_dir: str | Path, scenario: str = "pin", tissue_laws: Sequence[str] = DEFAULT_LAWS,
+            out_dir: str | Path, scenario: str = "pin", tissue_laws: Sequence[str] | None = None,
             progress: Callable[[str], None] | None = None) -> str:
-    """Simulate every geometry x traction x law; write runs, the table, the clinic comparison
-    and the plot; return the Markdown of the table and the comparison."""
+    """Simulate every geometry x traction x law (default: every law); write runs, the table,
+    the clinic comparison and the plot; return the Markdown of the table and the comparison."""
     out = Path(out_dir)
-    if base.device not in BALLOON_DEVICES:
+    if base.device not in compared():
         raise ParameterError(f"parameter device = {base.device!r}: balloons compares balloons "
-                             f"(device = {' or '.join(repr(d) for d in BALLOON_DEVICES)})")
+                             f"(device = {' or '.join(repr(d) for d in compared())})")
     # Validate every combination before the first run, so bad input writes nothing.
     cases = [(g, kg, base.replace(**{"device": base.device, **g}, traction_total_N=kg * G, tissue_law=law))
-             for law in tissue_laws for kg in traction_kg for g in geometries]
+             for law in (tissue_laws or list(laws.REGISTRY)) for kg in traction_kg for g in geometries]
     rows, curves = [], []
     for geometry, kg, p in cases:
         name = f"{label(geometry)}, {kg:g} kg, {p.tissue_law}"
         if progress is not None:
             progress(name)
         try:
-            traj = simulate(p, scenario, "full")
+            traj = simulate(p, scenario, variants.WHOLE_MODEL)
         except RuntimeError as exc:  # a failed run is its own row; the comparison goes on
             rows.append({**_row(geometry, kg, p), "end_reason": "failed: " + one_line(exc)})
             continue
@@ -128,24 +127,19 @@ def run_all(base: Params, geometries: Sequence[Mapping[str, Any]], traction_kg: 
         rows.append({
             **_row(geometry, kg, p),
             "end_reason": s["end_reason"],
-            "expulsion_time_h": _number(s["expulsion_time_h"]),
-            "dilation_at_expulsion_cm": _number(s["dilation_at_expulsion_cm"]),
+            **{k: _number(s.get(k)) for k in devices.get(p.device).table_columns},
             "time_to_3cm_h": first_crossing_time(cols["time_s"], cols["dilation_cm"], 3.0) / 3600.0,
-            "balloon_width_at_passage_cm": _number(s.get("balloon_width_at_passage_cm")),
-            "balloon_length_at_expulsion_cm": _number(s.get("balloon_length_at_expulsion_cm")),
-            "max_volume_error_pct": _number(s.get("max_volume_error_pct")),
             "end_time_h": s["end_time_h"],
             "max_k1_Nm_per_rad": s["max_k1_Nm_per_rad"],
             "max_k2_N_per_m": s["max_k2_N_per_m"],
-            "peak_contact_force_N": s["peak_contact_force_N"],
-            "peak_arm_contact_force_N": _number(s.get("peak_arm_contact_force_N")),
             "split_steps": s["split_steps"],
         })
         curves.append((label(geometry), kg, p.tissue_law, cols, s))
-    keys = list(next((r for r in rows if "end_time_h" in r), rows[0]))
+    # the columns of a whole row first (a failed run's row has the first few only)
+    keys = list(dict.fromkeys(k for r in sorted(rows, key=len, reverse=True) for k in r))
     rows = [{k: r.get(k, float("nan")) for k in keys} for r in rows]
     md = write_table(rows, out / "balloons.csv", out / "balloons.md")
     comparison = clinic.comparison(rows)
-    (out / "clinic.md").write_text(comparison + "\n", encoding="utf-8")
+    atomic_write(out / "clinic.md", comparison + "\n")
     figures.balloon_figure(curves, out / "balloons.png")
     return md + "\n\n" + comparison

@@ -17,6 +17,7 @@ from cervixmj.engine import Batched
 from cervixmj.params import Params
 from cervixmj.simulation import run, structure_key
 from cervixmj.trajectory import Trajectory
+from cervixmj.variants import PAPER_MODEL
 
 #: A batch logs every step of every member (members x the longest run's steps); split so
 #: that no batch's log exceeds this many steps (4e6 steps of the full model: ~1.3 GB).
@@ -37,7 +38,7 @@ def _by_log_size(idx: list[int], params: Sequence[Params]) -> list[list[int]]:
     return parts
 
 
-def simulate_many(params: Sequence[Params], scenario: str = "pin", model: str = "quarter",
+def simulate_many(params: Sequence[Params], scenario: str = "pin", model: str = PAPER_MODEL,
                   nthread: int = 0, progress: Callable[[int], None] | None = None
                   ) -> list[Trajectory | Exception]:
     """Run inductions together; one Trajectory per parameter set, or the exception it failed

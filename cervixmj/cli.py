@@ -13,12 +13,13 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from cervixmj import devices, laws, variants
 from cervixmj import params as params_mod
-from cervixmj import variants
 from cervixmj.control import SCENARIOS
 from cervixmj.parameter import one_line
 from cervixmj.params import ParameterError
 from cervixmj.progress import Progress
+from cervixmj.registry import check_all
 
 
 def _add_param_args(p: argparse.ArgumentParser) -> None:
@@ -50,7 +51,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     sim = sub.add_parser("simulate", help="run one induction, write trajectory.csv + summary.json")
-    sim.add_argument("--model", choices=tuple(variants.REGISTRY), default="quarter",
+    sim.add_argument("--model", choices=tuple(variants.REGISTRY), default=variants.PAPER_MODEL,
                      help="; ".join(f"{v.name}: {v.description}" for v in variants.REGISTRY.values()))
     sim.add_argument("--scenario", choices=SCENARIOS, default="pin",
                      help="which springs the controller softens (paper: pin, slide, both)")
@@ -71,7 +72,7 @@ def _parser() -> argparse.ArgumentParser:
 
     ren = sub.add_parser("render", help="simulate once (or read --run) and render an off-screen "
                          "training video")
-    ren.add_argument("--model", choices=tuple(variants.REGISTRY), default="full")
+    ren.add_argument("--model", choices=tuple(variants.REGISTRY), default=variants.WHOLE_MODEL)
     ren.add_argument("--run", metavar="DIR", help="render a saved run (simulate --out DIR) "
                      "instead of simulating; --model, --scenario and parameters come from it")
     ren.add_argument("--scenario", choices=SCENARIOS, default="pin")
@@ -121,7 +122,7 @@ def _parser() -> argparse.ArgumentParser:
 
     vw = sub.add_parser("view", help="live viewer in the browser (MuJoCo Studio): the induction "
                         "is simulated as it plays; --run plays a saved one")
-    vw.add_argument("--model", choices=tuple(variants.REGISTRY), default="full")
+    vw.add_argument("--model", choices=tuple(variants.REGISTRY), default=variants.WHOLE_MODEL)
     vw.add_argument("--scenario", choices=SCENARIOS, default="pin")
     vw.add_argument("--run", metavar="DIR", help="play a saved run (simulate --out DIR), no "
                     "simulation; --model, --scenario and parameters come from it")
@@ -135,7 +136,7 @@ def _parser() -> argparse.ArgumentParser:
 
     ph = sub.add_parser("phantom", help="an induction compressed into seconds with the true "
                         "inertia, for an electro-mechanical phantom: motor commands and sizing")
-    ph.add_argument("--model", choices=tuple(variants.REGISTRY), default="quarter")
+    ph.add_argument("--model", choices=tuple(variants.REGISTRY), default=variants.PAPER_MODEL)
     ph.add_argument("--scenario", choices=SCENARIOS, default="pin")
     ph.add_argument("--duration-s", type=float, default=45.0, metavar="D",
                     help="play the clinical run's window in D seconds (default 45); with "
@@ -248,7 +249,7 @@ def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
     check_out_dir(args.out)
     geometries, traction_kg, tissue_laws = balloons.plan(raw_config)
     raw_config = {k: v for k, v in raw_config.items() if k != "balloons"}
-    p = params_mod.load(raw_config, args.assign, model="full")
+    p = params_mod.load(raw_config, args.assign, model=variants.WHOLE_MODEL)
     runs = len(geometries) * len(traction_kg) * len(tissue_laws)
     with Progress("balloons", runs, "runs") as bar:
         started = [False]
@@ -437,7 +438,7 @@ def _simulate_command(args: argparse.Namespace) -> None:
 
 
 def _reproduce_command(args: argparse.Namespace) -> None:
-    _reproduce(args, _model_params(args, "quarter"))
+    _reproduce(args, _model_params(args, variants.PAPER_MODEL))
 
 
 COMMANDS = {"simulate": _simulate_command, "reproduce": _reproduce_command,
@@ -452,6 +453,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     written), 130 interrupted."""
     args = _parser().parse_args(argv)
     try:
+        check_all(variants.REGISTRY, devices.REGISTRY, laws.REGISTRY)  # a plug-in that failed to load
         COMMANDS[args.command](args)
     except ParameterError as exc:
         print(f"cervixmj: error: {one_line(exc)}", file=sys.stderr)

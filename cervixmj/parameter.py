@@ -12,10 +12,8 @@ import contextlib
 import contextvars
 import dataclasses
 import math
-from collections.abc import Mapping
-from typing import Any, TypeVar
-
-T = TypeVar("T")
+from collections.abc import Collection
+from typing import Any
 
 
 class ParameterError(ValueError):
@@ -33,7 +31,7 @@ class Bounds:
     lo: float | None = None
     hi: float | None = None
     lo_open: bool = False  # True: value must be > lo rather than >= lo
-    choices: tuple[str, ...] = ()
+    choices: Collection[str] = ()  # a tuple, or a registry (its names as they are now)
     text: bool = False  # any string (a file path); checked by its owner
 
     def describe(self) -> str:
@@ -82,6 +80,19 @@ class Param:
             raise ParameterError(f"parameter {self.name} = {value!r}: must be {b.describe()}")
 
 
+@dataclasses.dataclass(frozen=True)
+class Slider:
+    """A parameter the live viewer's panel sets (a change restarts the run): its label, the
+    slider's range (the parameter's own bounds still apply) and format. A parameter with
+    choices is a drop-down instead."""
+
+    name: str
+    label: str
+    lo: float = 0.0
+    hi: float = 0.0
+    fmt: str = ""
+
+
 def param(name: str, default: Any, unit: str, doc: str, bounds: Bounds, owner: str = "core") -> Param:
     return Param(name, default, unit, doc, bounds, owner)
 
@@ -108,14 +119,3 @@ def saved_run():
     finally:
         _FILES_CHECKED.reset(token)
 
-
-def lookup(registry: Mapping[str, T], kind: str, name: str) -> T:
-    """The registry entry ``name``, or a ParameterError listing the choices."""
-    if name not in registry:
-        raise ParameterError(f"{kind} {name!r}: must be one of {', '.join(registry)}")
-    return registry[name]
-
-
-def declared(entries: Any) -> list[Param]:
-    """Every parameter the registry entries declare, in registry order."""
-    return [s for entry in entries for s in entry.parameters]

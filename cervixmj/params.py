@@ -61,14 +61,22 @@ CORE: tuple[Param, ...] = (
           "(accelerated phantom runs, docs/phantom.md)", Bounds(0.0, 10.0)),
     param("sample_interval_s", 60.0, "s", "spacing of trajectory.csv rows in simulated time",
           Bounds(1e-4, 3600.0)),
-    param("device", "rigid_balloon", "", "what pushes on the cervix (cervixmj/devices/)",
-          Bounds(choices=tuple(devices.REGISTRY))),
-    param("tissue_law", "rate_feedback", "", "what sets K1 and K2 each step (cervixmj/laws/)",
-          Bounds(choices=tuple(laws.REGISTRY))),
+    param("device", devices.DEFAULT_DEVICE, "", "what pushes on the cervix (cervixmj/devices/)",
+          Bounds(choices=devices.REGISTRY)),
+    param("tissue_law", laws.PAPER_LAW, "", "what sets K1 and K2 each step (cervixmj/laws/)",
+          Bounds(choices=laws.REGISTRY)),
 )
 
-PARAMS: dict[str, Param] = {s.name: s for s in (*CORE, *variants.parameters(),
-                                                    *devices.parameters(), *laws.parameters())}
+
+def _gather() -> dict[str, Param]:
+    """The core parameters, then each registry's (a plug-in's that clash are left out)."""
+    out = {s.name: s for s in CORE}
+    for registry in (variants, devices, laws):
+        out.update((s.name, s) for s in registry.parameters(out))
+    return out
+
+
+PARAMS: dict[str, Param] = _gather()
 
 
 #: The most steps one induction may take, and the most rows its trajectory may have: a run
@@ -200,9 +208,10 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ParameterError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
 
 
-def defaults(model: str = "quarter") -> Params:
+def defaults(model: str = variants.PAPER_MODEL) -> Params:
     """The default parameter set of a model variant (``cervixmj.variants``)."""
-    return Params(**variants.get(model).defaults)
+    variant = variants.get(model)
+    return Params(**{"device": variant.default_device, **variant.defaults})
 
 
 def load(
@@ -210,7 +219,7 @@ def load(
     assignments: Iterable[str] = (),
     overrides: Mapping[str, Any] | None = None,
     base: Params | None = None,
-    model: str = "quarter",
+    model: str = variants.PAPER_MODEL,
 ) -> Params:
     """The model's defaults (or ``base``), then the TOML file's keys (or a parsed mapping),
     then ``--set`` assignments, then ``overrides``."""

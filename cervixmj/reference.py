@@ -22,6 +22,7 @@ from scipy.integrate import solve_ivp
 
 from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory, sample_times, summarize
+from cervixmj.variants import PAPER_MODEL
 
 CM_PER_H_PER_M_PER_S = 3.6e5
 
@@ -117,7 +118,7 @@ def solve(p: Params, scenario: str = "pin", rtol: float = 1e-8) -> Trajectory:
         "k2_N_per_m": k_samples[:, 1],
         "traction_N": 4.0 * m.traction(t),  # the whole catheter pull, as the engine reports it
     }
-    summary = summarize(columns, model="quarter", scenario=scenario, params=p, end_time_s=end_s,
+    summary = summarize(columns, model=PAPER_MODEL, scenario=scenario, params=p, end_time_s=end_s,
                         end_reason=end_reason, max_k1=max(k_steps[:, 0].max(), k_samples[:, 0].max()),
                         max_k2=max(k_steps[:, 1].max(), k_samples[:, 1].max()),
                         wall_time_s=wall, solver="reference-radau")

@@ -217,7 +217,8 @@ class FrameRenderer:
         self.opt.sitegroup[:] = 0
         self.r1 = [m.jnt_qposadr[m.joint("R1" + s).id] for s in variant.arm_suffixes]
         self.cam = m.camera(camera_name).id
-        self.balloon = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "balloon")  # if any
+        marker = self.device.label  # the device's label, pointing at its body (if it has one)
+        self.marker = (marker.text, m.body(marker.body).id) if marker is not None else None
         self.annotator = Annotator(run, size, extras.gauge, extras.inset)
         self.backdrop = _backdrop(height, width)
         self.rgba = np.empty((height, width, 4), dtype=np.uint8)  # the frame as read back
@@ -256,7 +257,7 @@ class FrameRenderer:
 
     def _labels(self, theta: np.ndarray) -> tuple[list[Label], float]:
         """The internal and external os on the canal wall at the image's right edge of the
-        section, the balloon from its left; the scale at the internal os's depth."""
+        section, the device (its ``label``) from its left; the scale at the internal os's depth."""
         right = self.d.cam_xmat[self.cam].reshape(3, 3)[:, 0]  # the camera's x axis
         marks = self.anatomy.landmarks(theta, math.atan2(right[1], right[0]))
         names = ("internal os", "external os", "vaginal wall")
@@ -265,11 +266,12 @@ class FrameRenderer:
         labels = [Label("Internal os", tuple(px[0]), (text_x, px[0, 1] - self.annotator.line)),
                   Label("External os", tuple(px[1]), (text_x, px[1, 1] + self.annotator.line))]
         fovy = self.m.cam_fovy[self.cam]
-        if self.balloon >= 0:  # pointed at from its left, past its radius
-            radius = self.m.geom_rbound[self.m.geom_bodyid == self.balloon].max(initial=0.0)
-            ((bx, by),), (b_depth,) = self.project(self.d.xpos[self.balloon])
+        if self.marker is not None:  # the device, pointed at from its left, past its radius
+            text, body = self.marker
+            radius = self.m.geom_rbound[self.m.geom_bodyid == body].max(initial=0.0)
+            ((bx, by),), (b_depth,) = self.project(self.d.xpos[body])
             reach = px_per_cm_at(b_depth, fovy, self.size[1]) * 100.0 * radius
-            labels.append(Label("Balloon", (bx - 0.6 * reach, by),
+            labels.append(Label(text, (bx - 0.6 * reach, by),
                                 (bx - reach - 5 * self.annotator.unit, by)))
         return labels, px_per_cm_at(depth[0], fovy, self.size[1])
 

@@ -11,9 +11,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from cervixmj import figures, reference, smith2013
+from cervixmj import figures, laws, reference, smith2013, variants
 from cervixmj.control import SCENARIOS
-from cervixmj.laws import rate_feedback
 from cervixmj.outputs import write_run, write_table
 from cervixmj.params import ParameterError, Params
 from cervixmj.simulation import simulate
@@ -42,14 +41,14 @@ def reproduce(p: Params, out_dir: str | Path,
               progress: Callable[[str], None] | None = None) -> tuple[str, dict[str, Any]]:
     """Run all three scenarios; returns the Markdown table and the runs by scenario."""
     out = Path(out_dir)
-    if p.tissue_law != rate_feedback.LAW.name:
+    if p.tissue_law != laws.PAPER_LAW:
         raise ParameterError(f"parameter tissue_law = {p.tissue_law!r}: the paper's scenarios and "
                              "their reference are the rate-feedback law")
     runs = {}
     for scenario in SCENARIOS:
         if progress is not None:
             progress(scenario)
-        engine = simulate(p, scenario)
+        engine = simulate(p, scenario, variants.PAPER_MODEL)
         ref = reference.solve(p, scenario)
         write_run(engine, out / scenario)
         write_run(ref, out / f"{scenario}_reference")

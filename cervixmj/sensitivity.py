@@ -37,7 +37,7 @@ def problem_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, dict, d
                           "second_order"}
     if unknown:
         raise ParameterError(f"sensitivity file key {sorted(unknown)[0]!r} is not known")
-    model, scenario = cfg.get("model", "full"), cfg.get("scenario", "pin")
+    model, scenario = cfg.get("model", variants.WHOLE_MODEL), cfg.get("scenario", "pin")
     if not isinstance(scenario, str):
         raise ParameterError(f"scenario = {scenario!r}: must be one of {', '.join(SCENARIOS)}")
     if not isinstance(model, str) or model not in variants.REGISTRY:

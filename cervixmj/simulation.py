@@ -58,7 +58,7 @@ class Layout:
         self.width = start
 
 
-def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
+def simulate(p: Params, scenario: str = "pin", model: str = variants.PAPER_MODEL,
              progress: Callable[[float], None] | None = None) -> Trajectory:
     """Run one induction; returns sampled columns and the summary (see trajectory.py).
 

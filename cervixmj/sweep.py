@@ -77,7 +77,7 @@ def points_from_config(cfg: Mapping[str, Any]) -> tuple[str, str, dict, list[dic
     if unknown:
         raise ParameterError(f"sweep file key {sorted(unknown)[0]!r}: expected model, scenario, "
                              "base, grid or sample")
-    model = cfg.get("model", "quarter")
+    model = cfg.get("model", variants.PAPER_MODEL)
     if not isinstance(model, str) or model not in variants.REGISTRY:
         raise ParameterError(f"sweep model = {model!r}: must be one of "
                              f"{', '.join(repr(m) for m in variants.REGISTRY)}")

@@ -1,10 +1,12 @@
-"""Model variants: each entry declares its MJCF, how it is built, where its arms are, which
-devices fit it, its parameters and defaults, and which outputs it adds.
+"""Model variants: each entry declares its MJCF, how it is built, where its arms are, what
+it models (a canal a device fits in), its parameters and defaults, and which outputs it adds.
 
 The rest of the package reads the entry (``variants.get(name)``) and never branches on a
 variant's name. ``quarter`` is the paper's model (one arm, the traction at the inner os);
 ``full`` puts four quarter arms around the canal, with a balloon in it by default. To add
-a variant, write its MJCF (and a scene file including it) and one entry in ``REGISTRY``.
+a variant, write its MJCF (and a scene file including it) and one entry in ``REGISTRY``
+(or :func:`register` one in-process). Which devices fit a variant, each device says
+(``Device.fits``).
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from cervixmj.model import (
     apply_options,
     compile_spec,
 )
-from cervixmj.parameter import Bounds, Param, ParameterError, declared, lookup, one_line, param
+from cervixmj.parameter import Bounds, Param, ParameterError, one_line, param
+from cervixmj.registry import Registry
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -47,17 +50,29 @@ class Variant:
     scene_xml: Path  # includes ``xml``; adds lights and cameras for rendering
     arm_suffixes: tuple[str, ...]  # joint/body name suffix of each arm
     arm_azimuth_deg: tuple[float, ...]  # where each arm stands around the canal
-    devices: tuple[str, ...]  # the devices that fit; the first is the default
     defaults: Mapping[str, Any]  # parameter defaults that differ from the shared ones
     customize: Callable[[mujoco.MjSpec, Params], None]  # variant-only MjSpec edits
     parameters: tuple[Param, ...] = ()
     per_arm_outputs: bool = False  # add _armK columns and summary fields
     #: how its runs end, besides max_time_h and the device's own events (expulsion)
     end_conditions: tuple[str, ...] = ("full_dilation",)
+    #: it models the canal around a device (walls, rims, the lower uterine segment, the
+    #: catheter's exit site, ``cervix_length_cm``): a device inside the canal fits it
+    canal: bool = False
 
     @property
     def n_arms(self) -> int:
         return len(self.arm_suffixes)
+
+    @property
+    def devices(self) -> tuple[str, ...]:
+        """The devices that fit (``Device.fits``), in registry order."""
+        return devices.REGISTRY.names(lambda d: d.fits(self))
+
+    @property
+    def default_device(self) -> str:
+        """Its ``device`` default: the first device that fits it."""
+        return self.devices[0]
 
     def check(self, p: Params) -> None:
         if p.device not in self.devices:
@@ -119,34 +134,38 @@ def _nothing(spec: mujoco.MjSpec, p: Params) -> None:
     """The quarter model needs nothing beyond the shared arm and options."""
 
 
-REGISTRY: dict[str, Variant] = {
-    "quarter": Variant(
+_VARIANTS = (
+    Variant(
         name="quarter", description="the paper's model: one quarter arm, traction at the inner os",
         xml=MODELS_DIR / "cervix_quarter.xml", scene_xml=MODELS_DIR / "scene_quarter.xml",
-        arm_suffixes=("",), arm_azimuth_deg=(0.0,), devices=("tip",), defaults={"device": "tip"},
-        customize=_nothing),
-    "full": Variant(
+        arm_suffixes=("",), arm_azimuth_deg=(0.0,), defaults={}, customize=_nothing),
+    Variant(
         name="full", description="four quarter arms around the canal, a device in it",
         xml=MODELS_DIR / "cervix_full.xml", scene_xml=MODELS_DIR / "scene_full.xml",
         arm_suffixes=FULL_SUFFIXES, arm_azimuth_deg=(0.0, 90.0, 180.0, 270.0),
-        devices=("rigid_balloon", "deformable_balloon", "tip"),
-        defaults={"device": "rigid_balloon", "max_time_h": 10.0},
-        customize=_customize_full, per_arm_outputs=True,
+        defaults={"max_time_h": 10.0}, customize=_customize_full, per_arm_outputs=True,
+        canal=True,
         parameters=(
             param("cervix_length_cm", 2.25, "cm", "canal length: the balloon is expelled once its "
                   "centre passes this depth", Bounds(0.1, 10.0), "full"),
             param("arm_radius_cm", 0.5, "cm", "half-thickness of each arm's contact plate (the "
                   "canal wall) and radius of its rounded os edge", Bounds(0.01, 1.0), "full"),
         )),
-}
+)
+REGISTRY: Registry[Variant] = Registry("model", Variant, lambda: _VARIANTS)
 
 
 def get(name: str) -> Variant:
-    return lookup(REGISTRY, "model", name)
+    return REGISTRY.entry(name)
 
 
-def parameters() -> list[Param]:
-    return declared(REGISTRY.values())
+def register(variant: Variant) -> Variant:
+    """Add a variant in this process (one without parameters: cervixmj/registry.py)."""
+    return REGISTRY.register(variant)
+
+
+def parameters(taken: dict[str, Param]) -> list[Param]:
+    return REGISTRY.parameters(taken)
 
 
 def check_builds(p: Params, model: str) -> None:

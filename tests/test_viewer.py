@@ -177,13 +177,17 @@ def test_the_viewers_tissue_is_the_videos_tissue(cutaway):
     same_set(rim.mean(axis=1), [g.pos for g in geoms if g.type == capsule])
 
 
-def test_device_controls_only_for_devices_that_read_them():
-    from cervixmj.viewer.plugins import CONTROLS
+def test_device_sliders_only_for_devices_that_read_them():
+    from cervixmj.viewer.plugins import sliders
 
     balloon = cervixmj.load_params(model="full")
     tip = cervixmj.load_params(model="full", assignments=["device=tip"])
-    assert all(c.applies(balloon, "full") for c in CONTROLS)
-    assert [c.name for c in CONTROLS if c.applies(tip, "full")] == ["traction_total_N"]
+    deformable = cervixmj.load_params(model="full", assignments=["device=deformable_balloon"])
+    names = [s.name for s in sliders(balloon)]
+    assert names == ["balloon_fill_ml", "balloon_shape", "balloon_aspect", "traction_angle_deg",
+                     "traction_total_N"]
+    assert [s.name for s in sliders(deformable)] == names  # it reads the rigid balloon's
+    assert [s.name for s in sliders(tip)] == ["traction_total_N"]
 
 
 @pytest.mark.parametrize("args, says", [

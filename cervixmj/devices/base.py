@@ -7,12 +7,14 @@ device module imports it without importing the registry that imports the device.
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from cervixmj.parameter import Param
+from cervixmj.parameter import Param, Slider
 
 if TYPE_CHECKING:
     import mujoco
@@ -73,13 +75,48 @@ class Binding:
         return {}
 
 
+@dataclasses.dataclass(frozen=True)
+class Marker:
+    """A label of the training video pointing at a body of the device (render.py)."""
+
+    text: str
+    body: str
+
+
 class Device(ABC):
+    """A registry entry: the device's parameters, what it adds to a model, and what the rest
+    of the package asks of it (the capabilities below), so that no module names it."""
+
     name: str = ""
     parameters: tuple[Param, ...] = ()
     #: end events of this device (end_reason values besides full_dilation and max_time)
     events: tuple[str, ...] = ()
     #: rerun time-series panels this device adds (entity folder -> columns)
     series: dict[str, list[str]] = {}
+    #: whether an accelerated (time-compressed) run may take it (phantom/scaling.py): every
+    #: time it carries is a core parameter or one of its ``dampings``, which scaling divides
+    compressible: bool = False
+    #: its parameters that are dampings (force per speed): an accelerated run divides them
+    dampings: tuple[str, ...] = ()
+    #: the live viewer's sliders for its parameters (viewer/plugins.py), before the core ones
+    sliders: tuple[Slider, ...] = ()
+    #: the video's label pointing at it (render.py), or None
+    label: Marker | None = None
+    #: summary fields it adds to the balloons table (balloons.py), in order; a device with
+    #: none is not one that ``cervixmj balloons`` compares
+    table_columns: tuple[str, ...] = ()
+    #: its rows in the balloons comparison's default set (parameter values; balloons.py)
+    table_geometries: tuple[Mapping[str, Any], ...] = ()
+
+    def fits(self, variant: Variant) -> bool:
+        """Whether it can be attached to the model variant ``variant`` (variants.py lists,
+        for each variant, the devices that fit). By default any: it acts on the arms."""
+        return True
+
+    def table_fields(self, p: Params) -> dict[str, float]:
+        """Its columns in the balloons table that its parameters give (its size), before
+        the run's; none by default."""
+        return {}
 
     def check(self, p: Params) -> None:
         """Raise ParameterError for values this device cannot use."""

@@ -387,6 +387,9 @@ class DeformableBalloon(RigidBalloon):
     name = "deformable_balloon"
     series = {"plots/balloon_z_cm": ["balloon_z_cm"], "plots/contact_force_N": ["contact_force_N"],
               "plots/balloon_width_cm": ["balloon_width_cm"]}
+    #: not in an accelerated run: its node dampings are constants of this module
+    compressible = False
+    table_geometries = tuple({"device": OWNER, "balloon_fill_ml": fill} for fill in (30.0, 60.0, 80.0))
     parameters = (
         param("balloon_membrane_stiffness_N_per_m", DEFAULT_STIFFNESS, "N/m",
               "deformable balloon: membrane spring on its diameter (N per m of width change; "

@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
-from cervixmj.devices.base import Binding, Device
+from cervixmj.devices.base import Binding, Device, Marker
 from cervixmj.drawing import add_capsule, hours_minutes
 from cervixmj.model import MODELS_DIR, UTERUS_INCLINE_DEG, attach_fragment
-from cervixmj.parameter import Bounds, ParameterError, param
+from cervixmj.parameter import Bounds, ParameterError, Slider, param
 from cervixmj.trajectory import crossing_time
 
 if TYPE_CHECKING:
@@ -224,6 +224,26 @@ class RigidBalloon(Device):
     name = "rigid_balloon"
     events = ("expelled",)
     series = {"plots/balloon_z_cm": ["balloon_z_cm"], "plots/contact_force_N": ["contact_force_N"]}
+    compressible = True  # its one time constant is its damping (docs/phantom.md)
+    dampings = ("balloon_damping_N_s_per_m",)
+    sliders = (
+        Slider("balloon_fill_ml", "fill", 5.0, 80.0, "%.0f mL"),
+        Slider("balloon_shape", "shape"),
+        Slider("balloon_aspect", "aspect, ellipsoid", 0.4, 2.5, "%.2f axial:radial"),
+        Slider("traction_angle_deg", "pull angle", -45.0, 45.0, "%.0f deg"),
+    )
+    label = Marker("Balloon", "balloon")
+    table_columns = ("expulsion_time_h", "dilation_at_expulsion_cm", "balloon_width_at_passage_cm",
+                     "balloon_length_at_expulsion_cm", "max_volume_error_pct", "peak_contact_force_N",
+                     "peak_arm_contact_force_N")
+    #: the issue's geometries: 30, 60, 80 mL spheres, a prolate and an oblate 30 mL ellipsoid
+    table_geometries = (
+        {"balloon_shape": "sphere", "balloon_fill_ml": 30.0},
+        {"balloon_shape": "sphere", "balloon_fill_ml": 60.0},
+        {"balloon_shape": "sphere", "balloon_fill_ml": 80.0},
+        {"balloon_shape": "ellipsoid", "balloon_fill_ml": 30.0, "balloon_aspect": 1.5},
+        {"balloon_shape": "ellipsoid", "balloon_fill_ml": 30.0, "balloon_aspect": 0.67},
+    )
     parameters = (
         param("balloon_shape", "sphere", "", "balloon geometry", Bounds(choices=("sphere", "ellipsoid")),
               OWNER),
@@ -244,6 +264,13 @@ class RigidBalloon(Device):
 
     def check(self, p: Params) -> None:
         check_fits(p)
+
+    def fits(self, variant: Variant) -> bool:
+        """Only a model of the canal: the balloon sits on its os and leaves through it."""
+        return variant.canal
+
+    def table_fields(self, p: Params) -> dict[str, float]:
+        return {"radial_diameter_cm": 200 * semi_axes_m(p)[0]}
 
     def attach(self, spec: mujoco.MjSpec, p: Params, variant: Variant) -> None:
         attach_fragment(spec, FRAGMENT_XML)

@@ -24,6 +24,7 @@ class _TipBinding(Binding):
 
 class Tip(Device):
     name = "tip"
+    compressible = True  # it carries no time of its own
 
     def attach(self, spec: mujoco.MjSpec, p: Params, variant: Variant) -> None:
         for suffix in variant.arm_suffixes:

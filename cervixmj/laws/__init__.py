@@ -2,26 +2,37 @@
 
 A law is chosen by the parameter ``tissue_law`` and looked up here by name; the loop
 (cervixmj/simulation.py) never asks which one it runs. To add one, write a module with a
-:class:`TissueLaw` subclass and add one line to ``REGISTRY`` (docs/architecture.md).
+:class:`~cervixmj.laws.base.TissueLaw` subclass (the contract: cervixmj/laws/base.py) and add
+it to ``REGISTRY`` below, or, from another package, declare it as an entry point of the group
+``cervixmj.tissue_laws`` (cervixmj/registry.py), or :func:`register` it in-process
+(docs/architecture.md).
 """
 
 from __future__ import annotations
 
 from cervixmj.laws import rate_feedback, schedule
 from cervixmj.laws.base import LawRun, Probe, TissueLaw
-from cervixmj.parameter import Param, declared, lookup
+from cervixmj.parameter import Param
+from cervixmj.registry import Registry
 
-__all__ = ["REGISTRY", "LawRun", "Probe", "TissueLaw", "get", "parameters"]
+__all__ = ["PAPER_LAW", "REGISTRY", "LawRun", "Probe", "TissueLaw", "get", "parameters", "register"]
 
-REGISTRY: dict[str, TissueLaw] = {
-    "rate_feedback": rate_feedback.LAW,
-    "schedule": schedule.LAW,
-}
+REGISTRY: Registry[TissueLaw] = Registry(
+    "tissue_law", TissueLaw, lambda: (rate_feedback.LAW, schedule.LAW), group="cervixmj.tissue_laws")
+
+#: The paper's law (rate feedback, Eqs. 7-8): the ``tissue_law`` parameter's default, the
+#: law that ``reproduce`` and the reference ODE solve, and the one the phantom's controller runs.
+PAPER_LAW = rate_feedback.LAW.name
 
 
 def get(name: str) -> TissueLaw:
-    return lookup(REGISTRY, "tissue_law", name)
+    return REGISTRY.entry(name)
 
 
-def parameters() -> list[Param]:
-    return declared(REGISTRY.values())
+def register(law: TissueLaw) -> TissueLaw:
+    """Add a law in this process (one without parameters: cervixmj/registry.py)."""
+    return REGISTRY.register(law)
+
+
+def parameters(taken: dict[str, Param]) -> list[Param]:
+    return REGISTRY.parameters(taken)

@@ -70,6 +70,9 @@ class LawRun(ABC):
 class TissueLaw(ABC):
     name: str = ""
     parameters: tuple[Param, ...] = ()
+    #: whether an accelerated (time-compressed) run may take it (phantom/scaling.py): every
+    #: time it carries is a core parameter that scaling rescales (gains, ramps, the rate)
+    compressible: bool = False
 
     def check(self, p: Params) -> None:
         """Raise ParameterError for values this law cannot use (called on every Params)."""

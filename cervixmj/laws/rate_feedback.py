@@ -329,6 +329,7 @@ class _Run(LawRun):
 
 class RateFeedback(TissueLaw):
     name = "rate_feedback"
+    compressible = True
     parameters = (
         param("controller", "per_arm", "", "rate_feedback: per_arm, each arm holds its own "
               "radius rate; shared, one law on the mean of the arms' rates",

@@ -325,7 +325,7 @@ class PredictiveController(PhantomController):
     measured.
     """
 
-    def __init__(self, params: Params, scenario: str = "pin", model: str = "full",
+    def __init__(self, params: Params, scenario: str = "pin", model: str = variants.WHOLE_MODEL,
                  control_rate_hz: float = CONTROL_RATE_HZ):
         super().__init__(params, scenario, model, control_rate_hz)
         variant = variants.get(model)
@@ -333,8 +333,8 @@ class PredictiveController(PhantomController):
         binding = devices.get(params.device).bind(self._model, variant)
         if binding.state_names:  # a balloon: a body of its own, which the bench does not measure
             raise ParameterError(f"parameter device = {params.device!r}: the bench's controller "
-                                 "predicts only a load without a state of its own ('tip'); the "
-                                 "bench measures no balloon")
+                                 "predicts only a load without a state of its own "
+                                 f"({devices.BENCH_DEVICE!r}); the bench measures no balloon")
         self._data = mujoco.MjData(self._model)
         arms = variant.arms(self._model)
         self._q = np.array([[a.r1, a.p1, a.p2, a.r2] for a in arms]).T  # qpos = dof addresses
@@ -396,9 +396,10 @@ def accelerated_params(args: Any) -> Params:
     from cervixmj.phantom import accelerate
 
     if any(a.split("=", 1)[0].strip() == "device" for a in args.assign):
-        raise ParameterError("--set device: the bench's load is 'tip' (models/phantom_bench.xml); "
-                             "drop --set device")
-    p = params_mod.load(args.config, ["device=tip", *args.assign], model="full")
+        raise ParameterError(f"--set device: the bench's load is {devices.BENCH_DEVICE!r} "
+                             "(models/phantom_bench.xml); drop --set device")
+    p = params_mod.load(args.config, [f"device={devices.BENCH_DEVICE}", *args.assign],
+                        model=variants.WHOLE_MODEL)
     return accelerate(p, args.duration_s, "--duration-s")
 
 
@@ -471,7 +472,8 @@ def hil_command(args: Any) -> None:
     _check_link(args)
     if not 1.0 <= args.control_rate_hz <= 1e4:
         raise ParameterError(f"--control-rate-hz {args.control_rate_hz:g}: must be in [1, 1e4]")
-    controller = PredictiveController(accelerated_params(args), args.scenario, "full", args.control_rate_hz)
+    controller = PredictiveController(accelerated_params(args), args.scenario, variants.WHOLE_MODEL,
+                                      args.control_rate_hz)
     try:
         link: Link = (protocol.SocketLink.connect(args.tcp) if args.tcp is not None
                       else protocol.SerialLink(args.serial))

@@ -29,7 +29,7 @@ class Motor:
     damping_unit: str  # N m s/rad or N s/m
 
 
-def motors(model: str = "quarter") -> tuple[Motor, ...]:
+def motors(model: str = variants.PAPER_MODEL) -> tuple[Motor, ...]:
     """The motors of a model, in the order of every motor vector here: arm 0 R1, arm 0 P1,
     arm 1 R1, arm 1 P1, ... (2 for the quarter model, 8 for the full one)."""
     out = []
@@ -63,7 +63,7 @@ class PhantomController:
     re-stepped, so the motors get the law evaluated on the last measured state.
     """
 
-    def __init__(self, params: Params, scenario: str = "pin", model: str = "quarter",
+    def __init__(self, params: Params, scenario: str = "pin", model: str = variants.PAPER_MODEL,
                  control_rate_hz: float = 1000.0):
         if not (control_rate_hz > 0.0 and np.isfinite(control_rate_hz)):
             raise ParameterError(f"control_rate_hz = {control_rate_hz!r}: must be > 0")
@@ -71,7 +71,7 @@ class PhantomController:
         self.motors = motors(model)
         self.n_arms = len(self.motors) // 2
         self.period_s = 1.0 / control_rate_hz
-        self._law = laws.get("rate_feedback").start([params], scenario, self.n_arms)
+        self._law = laws.get(laws.PAPER_LAW).start([params], scenario, self.n_arms)
         self._ids = np.ones(1, dtype=bool)
         #: B per motor: the dampers the motors replace
         self.damping = np.tile([params.pin_damping, params.slide_damping], self.n_arms)

@@ -162,7 +162,7 @@ def check_viewer(url: str, timeout_s: float = 1.0) -> None:
             "machine without a display) or run without --rerun-live") from None
 
 
-def run_realtime(p: Params, scenario: str = "pin", model: str = "full", *, speed: float = 1.0,
+def run_realtime(p: Params, scenario: str = "pin", model: str = variants.WHOLE_MODEL, *, speed: float = 1.0,
                  paced: bool = True, live_url: str | None = None) -> tuple[Trajectory, Pacing]:
     """One induction through the simulator's loop, each step paced to the wall clock
     (``speed`` simulated seconds per wall second), streamed to a rerun viewer at

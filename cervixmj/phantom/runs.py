@@ -99,7 +99,7 @@ def check_control_rate(rate_hz: float, what: str = "control_rate_hz") -> None:
 Simulator = Callable[[Params, str, str], Trajectory]
 
 
-def run_accelerated(p: Params, duration_s: float, scenario: str = "pin", model: str = "quarter",
+def run_accelerated(p: Params, duration_s: float, scenario: str = "pin", model: str = variants.PAPER_MODEL,
                     control_rate_hz: float = 1000.0, clinical: Trajectory | None = None,
                     what: str = "duration_s", simulator: Simulator = simulate,
                     timestep_s: float | None = None) -> PhantomRun:

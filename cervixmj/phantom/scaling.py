@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import math
 
+from cervixmj import devices, laws
 from cervixmj.parameter import ParameterError
 from cervixmj.params import MAX_SAMPLES, MAX_STEPS, PARAMS, Params
 
-#: dampings (force per speed) and gains (stiffness per rate): divided by s
-DIVIDED = ("pin_damping", "slide_damping", "balloon_damping_N_s_per_m", "pin_gain", "slide_gain")
+#: dampings (force per speed) and gains (stiffness per rate): divided by s; with them, the
+#: dampings every device declares (``Device.dampings``)
+DIVIDED = ("pin_damping", "slide_damping", "pin_gain", "slide_gain",
+           *dict.fromkeys(name for d in devices.REGISTRY.values() for name in d.dampings))
 #: durations: divided by s
 DURATIONS = ("traction_ramp_s", "rate_ramp_s")
 #: rates: multiplied by s
@@ -24,10 +27,11 @@ RATES = ("target_dilation_rate_cm_per_h",)
 #: the largest step of an accelerated run: resolves the true inertia's response (convergence
 #: measured by halving it, docs/phantom.md)
 MAX_TIMESTEP_S = 1e-3
-#: the devices and laws the twin is derived for (docs/phantom.md): their every time-carrying
-#: value is a parameter above. Not the deformable balloon (its node dampings are constants of
-#: its module) nor a schedule (its times are in its file); a new entry joins once it is checked.
-COMPRESSIBLE = {"device": ("tip", "rigid_balloon"), "tissue_law": ("rate_feedback",)}
+#: The twin is derived (docs/phantom.md) for the devices and laws whose every time-carrying
+#: value is one of the parameters above: those that say so (``compressible``). Not the
+#: deformable balloon (its node dampings are constants of its module) nor a schedule (its
+#: times are in its file); a new entry joins once it is checked.
+REGISTRIES = {"device": devices, "tissue_law": laws}
 
 
 def clinical_duration_s(p: Params) -> float:
@@ -57,8 +61,9 @@ def check_duration(p: Params, duration_s: float, what: str = "duration_s") -> No
             f"{clinical_duration_s(p):g} s at timestep_s = {p.timestep_s:g} (shorter needs a step "
             f"under {PARAMS['timestep_s'].bounds.lo:g} s, longer more than "
             f"{min(MAX_STEPS, MAX_SAMPLES):.0e} steps of {MAX_TIMESTEP_S:g} s)")
-    for name, allowed in COMPRESSIBLE.items():
-        if getattr(p, name) not in allowed:
+    for name, registry in REGISTRIES.items():
+        if not registry.get(getattr(p, name)).compressible:
+            allowed = registry.REGISTRY.names(lambda entry: entry.compressible)
             raise ParameterError(f"parameter {name} = {getattr(p, name)!r}: an accelerated run takes "
                                  f"{' or '.join(map(repr, allowed))} (the others keep times that "
                                  "are not parameters, docs/phantom.md)")

@@ -21,6 +21,7 @@ from cervixmj.params import Params
 from cervixmj.phantom import scaling
 from cervixmj.phantom.runs import FAITHFUL_PCT, PhantomRun, run_accelerated, simulate_clinical
 from cervixmj.trajectory import Trajectory
+from cervixmj.variants import PAPER_MODEL
 
 #: the departures (percent) a row of departure.csv holds, besides the whole run's peak K
 COLUMNS = ("dilation", "effacement", "peak_k", "worst", "end_time")
@@ -43,7 +44,7 @@ class Search:
         write_table(rows, folder / "departure.csv", folder / "departure.md")
 
 
-def find_fastest(p: Params, scenario: str = "pin", model: str = "quarter", *, start_s: float = 45.0,
+def find_fastest(p: Params, scenario: str = "pin", model: str = PAPER_MODEL, *, start_s: float = 45.0,
                  limit_pct: float = FAITHFUL_PCT, rel_tol: float = 0.05, control_rate_hz: float = 1000.0,
                  also_s: Sequence[float] = (),
                  progress: Callable[[float, dict[str, Any]], None] | None = None) -> Search:

@@ -22,7 +22,7 @@ from mujoco.studio.implot import implot
 from cervixmj import devices, variants
 from cervixmj.drawing import hours_minutes
 from cervixmj.model import compile_spec
-from cervixmj.parameter import ParameterError, one_line
+from cervixmj.parameter import ParameterError, Slider, one_line
 from cervixmj.params import PARAMS, Params
 from cervixmj.trajectory import Trajectory
 from cervixmj.viewer.playback import COMPRESSION_H_PER_S, Live, Player, Saved
@@ -165,32 +165,13 @@ class InductionSim(plugin.SimPlugin):
 
 
 # --- viewer side ----------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class Control:
-    """A parameter the panel sets; a change restarts the run."""
-
-    name: str
-    label: str
-    lo: float = 0.0  # the slider's range (the parameter's own bounds still apply)
-    hi: float = 0.0
-    fmt: str = ""
-
-    def applies(self, p: Params, model: str) -> bool:
-        """Whether the run of ``p`` reads this parameter: a core one, its variant's, its
-        law's, or its device's (or a device it extends)."""
-        owner = PARAMS[self.name].owner
-        if owner in devices.REGISTRY:
-            return isinstance(devices.get(p.device), type(devices.get(owner)))
-        return owner in ("core", model, p.tissue_law)
+#: The core parameters' sliders, after the device's own (``Device.sliders``).
+CORE_SLIDERS = (Slider("traction_total_N", "traction", 0.0, 20.0, "%.2f N"),)
 
 
-CONTROLS = (
-    Control("balloon_fill_ml", "fill", 5.0, 80.0, "%.0f mL"),
-    Control("balloon_shape", "shape"),
-    Control("balloon_aspect", "aspect, ellipsoid", 0.4, 2.5, "%.2f axial:radial"),
-    Control("traction_total_N", "traction", 0.0, 20.0, "%.2f N"),
-    Control("traction_angle_deg", "pull angle", -45.0, 45.0, "%.0f deg"),
-)
+def sliders(p: Params) -> tuple[Slider, ...]:
+    """The panel's sliders for the run of ``p``: its device's, then the core ones."""
+    return (*devices.get(p.device).sliders, *CORE_SLIDERS)
 
 
 def watching(viewer: Any) -> bool:
@@ -231,8 +212,7 @@ class Panel(plugin.ViewerPlugin):
         self.snap = snap
         if snap.params is not self._edited_params:  # a new run: the controls show its values
             self._edited_params = snap.params
-            self.edits = {c.name: getattr(snap.params, c.name) for c in CONTROLS
-                          if c.applies(snap.params, snap.model)}
+            self.edits = {s.name: getattr(snap.params, s.name) for s in sliders(snap.params)}
         if not self._camera_set:  # once: a restart keeps the view the user chose
             aim(self.viewer.camera, snap.params)
             self._camera_set = True
@@ -305,21 +285,19 @@ class Panel(plugin.ViewerPlugin):
             self._seeking = None
 
     def _device_gui(self, snap: InductionSnapshot) -> None:
-        for control in CONTROLS:
-            if control.name not in self.edits:
-                continue
-            value = self.edits[control.name]
-            choices = PARAMS[control.name].bounds.choices
+        for slider in sliders(snap.params):
+            value = self.edits[slider.name]
+            choices = list(PARAMS[slider.name].bounds.choices)
             if choices:
-                changed, k = imgui.Combo(control.label, choices.index(value), list(choices))
+                changed, k = imgui.Combo(slider.label, choices.index(value), choices)
                 if changed:
-                    self.edits[control.name] = choices[k]
+                    self.edits[slider.name] = choices[k]
                     self._restart()
                 continue
-            bounds = PARAMS[control.name].bounds
-            lo, hi = max(control.lo, bounds.lo), min(control.hi, bounds.hi)
-            _, self.edits[control.name] = imgui.SliderFloat(control.label, float(value), lo, hi,
-                                                            control.fmt)
+            bounds = PARAMS[slider.name].bounds
+            lo, hi = max(slider.lo, bounds.lo), min(slider.hi, bounds.hi)
+            _, self.edits[slider.name] = imgui.SliderFloat(slider.label, float(value), lo, hi,
+                                                           slider.fmt)
             if imgui.IsItemDeactivatedAfterEdit():
                 self._restart()
         if snap.refused:
