@@ -11,13 +11,16 @@ path before any work.
 
 from __future__ import annotations
 
+import contextlib
+import csv
+import io
 import json
 import math
 import os
 import shutil
 import tempfile
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,22 +43,30 @@ RUN_FILES = ("trajectory.csv", "summary.json", "joint_positions.csv")
 TMP_PREFIX = ".cervixmj-"
 
 
-def temp_name(path: Path) -> Path:
-    """A hidden sibling of ``path`` for writing it whole before renaming it into place."""
-    return path.with_name(f"{TMP_PREFIX}{os.getpid()}-{abs(hash(path.name)) % 10**8}{path.suffix}")
-
-
-def atomic_write(path: Path, text: str) -> None:
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """The one way a file is written: the block writes a hidden sibling of ``path`` (same
+    suffix: encoders pick the format by it), which is renamed onto ``path`` when the block
+    ends and removed if it raises, so ``path`` holds the whole new file or the old one, and
+    no temporary file is left behind. The file gets the usual permissions."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=TMP_PREFIX, suffix=".tmp")
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=TMP_PREFIX, suffix=path.suffix)
+    os.close(fd)
+    tmp = Path(name)
     try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(text)
+        yield tmp
         os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
-        os.unlink(tmp)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write(path: str | Path, text: str) -> None:
+    """``text`` (UTF-8, newlines as given) as the file ``path``, whole (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
+        fh.write(text)
 
 
 def _writable(path: Path, what: str) -> None:
@@ -133,12 +144,26 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-def csv_text(columns: dict[str, np.ndarray]) -> str:
-    names = list(columns)
-    rows = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
-    lines = [",".join(names)]
-    lines += [",".join(repr(v) for v in row.tolist()) for row in rows]  # exact round trip
-    return "\n".join(lines) + "\n"
+def _cells(column: Any) -> list[str]:
+    """A column's cells as CSV text: numbers of an array as floats, exactly (``repr`` reads
+    back to the same bits); elsewhere a float exactly, None empty, a bool true/false, anything
+    else as its text."""
+    if isinstance(column, np.ndarray) and column.dtype.kind in "biuf":
+        return [repr(v) for v in column.astype(float).tolist()]
+    return ["" if v is None else ("true" if v else "false") if isinstance(v, bool | np.bool_)
+            else repr(float(v)) if isinstance(v, float | np.floating) else str(v) for v in column]
+
+
+def csv_text(columns: Mapping[str, Any], comments: Sequence[str] = ()) -> str:
+    """The one CSV writer: ``comments`` as ``#`` lines, a header of the column names, then a
+    row per index of the equally long columns (:func:`_cells`); a cell with a comma, quote or
+    line break is quoted."""
+    out = io.StringIO()
+    out.writelines(f"# {line}\n" for line in comments)
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(columns)
+    writer.writerows(zip(*(_cells(c) for c in columns.values())))
+    return out.getvalue()
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
@@ -153,11 +178,18 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     return {name: np.atleast_1d(data[name]) for name in data.dtype.names}
 
 
-def joint_names(model: mujoco.MjModel) -> list[str]:
-    """A column name, with its unit, for every qpos entry (free joints: position, quaternion)."""
+def joint_names(spec: mujoco.MjSpec) -> list[str]:
+    """A column name, with its unit, for every qpos entry (free joints: position, quaternion),
+    in the compiled model's order (its bodies depth first), read from the spec: naming the
+    columns needs no compiled model."""
+    def joints(body: Any) -> Iterator[Any]:
+        yield from body.joints
+        for child in body.bodies:
+            yield from joints(child)
+
     names = []
-    for j in range(model.njnt):
-        name, kind = model.joint(j).name, model.jnt_type[j]
+    for joint in joints(spec.worldbody):
+        name, kind = joint.name, joint.type
         if kind == mujoco.mjtJoint.mjJNT_FREE:
             names += [f"{name}_{a}_m" for a in "xyz"] + [f"{name}_q{a}" for a in "wxyz"]
         elif kind == mujoco.mjtJoint.mjJNT_BALL:
@@ -177,8 +209,8 @@ def write_run(traj: Trajectory, out_dir: str | Path) -> Path:
     try:
         atomic_write(new / "trajectory.csv", csv_text(traj.columns))
         if traj.qpos is not None:
-            model = variants.get(traj.model).build(traj.params)
-            columns = {"time_s": traj["time_s"], **dict(zip(joint_names(model), traj.qpos.T))}
+            names = joint_names(variants.get(traj.model).spec(traj.params))
+            columns = {"time_s": traj["time_s"], **dict(zip(names, traj.qpos.T))}
             atomic_write(new / "joint_positions.csv", csv_text(columns))
         atomic_write(new / "summary.json", json.dumps(_jsonable(traj.summary), indent=2) + "\n")
         os.chmod(new, 0o777 & ~_UMASK)
@@ -233,7 +265,7 @@ def load_run(folder: str | Path) -> Trajectory:
         p = params_mod.load(overrides=summary["params"], model=summary["model"])
     qpos = None
     if joints is not None:
-        names = joint_names(variants.get(summary["model"]).build(p))
+        names = joint_names(variants.get(summary["model"]).spec(p))
         if list(joints)[1:] != names or not np.array_equal(joints.get("time_s"), columns["time_s"]):
             raise ParameterError(f"{where}: joint_positions.csv does not match the model or the "
                                  "trajectory's rows")
@@ -250,10 +282,9 @@ def write_table(rows: Sequence[dict[str, Any]], csv_path: Path, md_path: Path) -
             return "" if not math.isfinite(v) else f"{v:.4g}"
         return str(v)
 
-    csv_lines = [",".join(keys)] + [",".join(fmt(r[k]) for k in keys) for r in rows]
     md_lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     md_lines += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]
     md = "\n".join(md_lines) + "\n"
-    atomic_write(csv_path, "\n".join(csv_lines) + "\n")
+    atomic_write(csv_path, csv_text({k: [fmt(r[k]) for r in rows] for k in keys}))
     atomic_write(md_path, md)
     return md

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import inspect
 import json
-import os
 from pathlib import Path
 
 import mujoco
@@ -23,7 +22,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from cervixmj import devices, variants
-from cervixmj.outputs import temp_name
+from cervixmj.outputs import atomic_path
 from cervixmj.render import surface_points
 from cervixmj.trajectory import Trajectory
 
@@ -112,20 +111,16 @@ def record(run: Trajectory, path: str | Path) -> Path:
     if run.qpos is None:
         raise ValueError("record needs an engine trajectory (cervixmj.simulate)")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_name(path)
     rec = rr.RecordingStream("cervixmj", send_properties=False)
     rec.set_log_time_enabled(False)  # induction_time is the only timeline that means anything
     rec.set_log_tick_enabled(False)
-    rec.save(tmp, default_blueprint=blueprint(run))
-    try:
-        _log_all(rec, run)
-        rec.flush()
-        rec.disconnect()
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:
+        rec.save(tmp, default_blueprint=blueprint(run))
+        try:
+            _log_all(rec, run)
+            rec.flush()
+        finally:
+            rec.disconnect()  # the file closed before it is renamed, or removed
     return path
 
 

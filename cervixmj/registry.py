@@ -20,6 +20,7 @@ that may declare none; one with parameters is an entry point.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from importlib import metadata
 from typing import Any, TypeVar
@@ -135,6 +136,18 @@ class Registry(Mapping[str, T]):
             raise PluginError(f"{where}: {problem}")
         self._add(entry, "register()")
         return entry
+
+    @contextlib.contextmanager
+    def swapped(self, entry: T) -> Iterator[T]:
+        """``entry`` in place of the entry of its name while the block runs (a test's
+        variant of an entry); the old one is put back after."""
+        entries, name = self._loaded(), entry.name  # type: ignore[attr-defined]
+        old = entries[name]
+        entries[name] = entry
+        try:
+            yield entry
+        finally:
+            entries[name] = old
 
     def _problem(self, entry: Any, name: str | None) -> str | None:
         """Why ``entry`` (from the entry point ``name``, if any) cannot be registered, or None."""

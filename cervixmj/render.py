@@ -39,7 +39,7 @@ from cervixmj.anatomy import OPENING_RGBA, Anatomy, theta_field
 from cervixmj.annotate import Annotator, Label, px_per_cm_at
 from cervixmj.drawing import add_capsule, add_triangle, hours_minutes
 from cervixmj.model import compile_spec
-from cervixmj.outputs import temp_name
+from cervixmj.outputs import atomic_path
 from cervixmj.simulation import interpolate_qpos
 from cervixmj.trajectory import Trajectory
 
@@ -508,15 +508,12 @@ def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:
     import imageio_ffmpeg
 
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_name(out)
     try:
-        if fmt == "gif":
-            mediapy.write_video(tmp, frames, fps=fps, codec="gif")
-        else:
-            mediapy.write_video(tmp, frames, fps=fps, codec="h264", ffmpeg_args=H264_ARGS)
-        os.replace(tmp, out)
+        with atomic_path(out) as tmp:
+            if fmt == "gif":
+                mediapy.write_video(tmp, frames, fps=fps, codec="gif")
+            else:
+                mediapy.write_video(tmp, frames, fps=fps, codec="h264", ffmpeg_args=H264_ARGS)
     except Exception as exc:
-        tmp.unlink(missing_ok=True)
         raise RenderError(f"could not encode {out.name}: {exc}") from None
     return out

@@ -22,13 +22,12 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from cervixmj import params as params_mod
 from cervixmj import variants
 from cervixmj.control import SCENARIOS
-from cervixmj.outputs import atomic_write
+from cervixmj.outputs import atomic_path, atomic_write, csv_text
 from cervixmj.parameter import one_line
 from cervixmj.params import ParameterError, Params
 
@@ -240,13 +239,13 @@ def _table(rows: Sequence[dict[str, Any]]) -> pa.Table:
 
 
 def _write_table(table: pa.Table, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
+    """A results table as parquet or, by its suffix, CSV (the package's one CSV writer),
+    whole or not at all."""
     if path.suffix == ".parquet":
-        pq.write_table(table, tmp)
+        with atomic_path(path) as tmp:
+            pq.write_table(table, tmp)
     else:
-        # Header unquoted (names are plain identifiers), values quoted only where needed.
-        pacsv.write_csv(table, tmp, pacsv.WriteOptions(quoting_header="none"))
-    tmp.replace(path)
+        atomic_write(path, csv_text(table.to_pydict()))
 
 
 class Sweep:

@@ -66,7 +66,7 @@ def test_a_diverging_sweep_point_is_its_own_error_row(tmp_path):
 
 
 # 2. One bad point must not fail its chunk.
-def test_a_point_that_cannot_be_built_fails_alone(monkeypatch):
+def test_a_point_that_cannot_be_built_fails_alone():
     """A model MuJoCo refuses to compile (here: a body mass below mjMINVAL, set through the
     real MjSpec) is that induction's error; the rest of its batch runs."""
     full = variants.REGISTRY["full"]
@@ -76,9 +76,9 @@ def test_a_point_that_cannot_be_built_fails_alone(monkeypatch):
         if p.balloon_fill_ml == 40.0:
             spec.body("arm_0").mass = 1e-30
 
-    monkeypatch.setitem(variants.REGISTRY, "full", dataclasses.replace(full, customize=customize))
     params = [defaults("full").replace(balloon_fill_ml=v, max_time_h=1.0) for v in (20.0, 40.0, 30.0)]
-    out = simulate_many(params, "pin", "full")
+    with variants.REGISTRY.swapped(dataclasses.replace(full, customize=customize)):
+        out = simulate_many(params, "pin", "full")
     assert isinstance(out[1], RuntimeError) and "could not be built" in str(out[1])
     assert out[0].summary["end_reason"] == out[2].summary["end_reason"] == "max_time"
 
