@@ -137,6 +137,13 @@ class Registry(Mapping[str, T]):
         self._add(entry, "register()")
         return entry
 
+    def unregister(self, name: str) -> None:
+        """Remove an entry that :meth:`register` added (a test's, when it is done)."""
+        if self._origin.get(name) != "register()":
+            raise PluginError(f"{self.kind} {name!r}: not one that register() added")
+        del self._loaded()[name]
+        del self._origin[name]
+
     @contextlib.contextmanager
     def swapped(self, entry: T) -> Iterator[T]:
         """``entry`` in place of the entry of its name while the block runs (a test's

@@ -1,0 +1,236 @@
+"""A device and a tissue law added from outside the package: registered from this file (no
+package module edited), they run, save, load, record and render an induction like the
+package's own; and entry points of another distribution register the same way, or fail
+with one line and exit 2."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from collections.abc import Sequence
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from cervixmj import devices, laws, variants
+from cervixmj.devices import Binding, Device, Marker
+from cervixmj.laws import LawRun, Probe, TissueLaw
+from cervixmj.parameter import Bounds, param
+from cervixmj.params import defaults
+from cervixmj.registry import PluginError
+
+RERUN = Path(sys.executable).with_name("rerun")
+
+
+# --- the toy device: a small sphere on the canal axis, pulled onto the os ------------------
+class _SphereBinding(Binding):
+    state_names = ("z_m",)
+    share = 1.0  # the catheter pulls the whole sphere
+
+    def __init__(self, model: mujoco.MjModel):
+        self.actuators = np.array([model.actuator("toy_pull").id])
+        self.z = int(model.jnt_qposadr[model.joint("toy_slide").id])
+
+    def state(self, qpos, sensordata):
+        return qpos[:, self.z:self.z + 1] + ToySphere.START_M
+
+    def check(self, state, t_s, p):
+        return "expelled" if state[0] < -p.cervix_length_cm / 100.0 else None
+
+    def columns(self, state):
+        return {"toy_z_cm": 100.0 * state[:, 0]}
+
+    def summary(self, state, held, columns, end_reason, end_s, p):
+        return {"toy_lowest_z_cm": float(columns["toy_z_cm"].min())}
+
+
+class ToySphere(Device):
+    """A 2 cm sphere on a slide along the canal axis, resting on the closed os."""
+
+    name = "toy_sphere"
+    events = ("expelled",)
+    label = Marker("Toy", "toy_sphere")
+    RADIUS_M = 0.01
+    START_M = RADIUS_M - 1e-5  # its centre, 10 um into the os's inner face
+
+    def fits(self, variant):
+        return variant.canal
+
+    def attach(self, spec, p, variant):
+        body = spec.worldbody.add_body(name="toy_sphere", pos=[0.0, 0.0, self.START_M])
+        body.add_joint(name="toy_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1], damping=100.0)
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[self.RADIUS_M, 0, 0], mass=0.01,
+                      contype=0, conaffinity=2, condim=1, solref=[0.001, 1],
+                      solimp=[0.9999, 0.9999, 0.001, 0.5, 2], rgba=[0.3, 0.6, 0.9, 1])
+        spec.add_actuator(name="toy_pull", target="toy_slide", trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                          gear=[-1, 0, 0, 0, 0, 0], ctrlrange=[0.0, 100.0])
+
+    def bind(self, model, variant):
+        return _SphereBinding(model)
+
+    def record(self, rec, model, data):
+        import rerun as rr
+
+        rec.log("scene/toy", rr.Points3D([data.xpos[model.body("toy_sphere").id]], radii=self.RADIUS_M))
+
+    def overlay(self, run, t_s):
+        return f"Toy sphere at {np.interp(t_s, run['time_s'], run['toy_z_cm']):.2f} cm"
+
+
+# --- the toy law: constant springs (the current contract) -------------------------------
+class _ConstantRun(LawRun):
+    def __init__(self, nsim: int, n_arms: int):
+        super().__init__(nsim)
+        self.k = np.tile([ConstantSprings.K1, ConstantSprings.K2], (nsim, n_arms, 1))
+
+    def desired_cm_per_h(self, t_s):
+        return np.full(np.shape(t_s), np.nan)  # no set point
+
+    def springs(self, t_s, desired, probe: Probe, ids):
+        probe(self.k, ids)
+        return self.k, np.zeros(self.nsim, dtype=bool)
+
+
+class ConstantSprings(TissueLaw):
+    """K1 and K2 held constant: a tissue that neither stiffens nor softens."""
+
+    name = "constant_springs"
+    K1, K2 = 0.02, 0.0  # N m/rad, N/m
+
+    def start(self, params: Sequence, scenario: str, n_arms: int) -> LawRun:
+        return _ConstantRun(len(params), n_arms)
+
+
+@pytest.fixture(scope="module")
+def toys():
+    device, law = devices.register(ToySphere()), laws.register(ConstantSprings())
+    yield device, law
+    devices.REGISTRY.unregister(device.name)
+    laws.REGISTRY.unregister(law.name)
+
+
+def test_a_toy_device_and_law_run_save_load_record_and_render(toys, tmp_path):
+    from cervixmj import outputs, recording, render
+    from cervixmj.simulation import simulate
+
+    device, law = toys
+    assert device.name in variants.get("full").devices
+    assert device.name not in variants.get("quarter").devices  # it needs the canal
+    p = defaults("full").replace(device=device.name, tissue_law=law.name, max_time_h=3.0)
+    run = simulate(p, "pin", "full")
+    assert run.device == device.name and run.law == law.name
+    np.testing.assert_array_equal(run["k1_Nm_per_rad"][1:], ConstantSprings.K1)  # after the start
+    assert run["dilation_cm"][-1] > run["dilation_cm"][0]  # the sphere opened the os
+    assert run["toy_z_cm"][-1] < run["toy_z_cm"][0]  # and sank into it
+    assert run.summary["toy_lowest_z_cm"] == run["toy_z_cm"].min()
+
+    folder = outputs.write_run(run, tmp_path / "run")
+    back = outputs.load_run(folder)
+    assert back.params == run.params
+    np.testing.assert_array_equal(back.qpos, run.qpos)
+    np.testing.assert_array_equal(back["toy_z_cm"], run["toy_z_cm"])
+
+    rrd = recording.record(back, tmp_path / "toy.rrd")
+    assert rrd.stat().st_size > 0
+    if RERUN.exists():
+        env = dict(os.environ, XDG_CONFIG_HOME=str(tmp_path / "xdg"))
+        subprocess.run([RERUN, "analytics", "disable"], env=env, check=True, capture_output=True)
+        subprocess.run([RERUN, "rrd", "verify", str(rrd)], env=env, check=True, capture_output=True)
+        stats = subprocess.run([RERUN, "rrd", "stats", str(rrd)], env=env, check=True,
+                               capture_output=True, text=True).stdout
+        assert "/scene/toy:" in stats
+
+    frames = render.render_frames(back, seconds=1.0, fps=3, size=(96, 64), workers=1)
+    assert frames.shape == (3, 64, 96, 3) and frames.std() > 0
+
+
+def test_register_refuses_what_it_cannot_take(toys):
+    device, _ = toys
+    with pytest.raises(PluginError, match="taken"):
+        devices.register(ToySphere())
+    with pytest.raises(PluginError, match="not a Device instance"):
+        devices.register(ConstantSprings())
+    with_params = ToySphere()
+    with_params.name = "toy_with_parameters"
+    with_params.parameters = (param("toy_gain", 1.0, "", "a toy's", Bounds(0.0, 2.0), "toy"),)
+    with pytest.raises(PluginError, match="declare it as an entry point"):
+        devices.register(with_params)
+    assert "toy_with_parameters" not in devices.REGISTRY
+
+
+# --- entry points of another distribution -----------------------------------------------
+PLUGIN = '''
+import numpy as np
+from cervixmj.devices.base import Device
+from cervixmj.devices.tip import Tip
+from cervixmj.laws.base import TissueLaw
+from cervixmj.parameter import Bounds, param
+
+class Nudge(Tip):
+    """The paper's load under another name, with a parameter of its own."""
+    name = "nudge"
+    parameters = (param("nudge_gain", 1.0, "", "a plug-in's own parameter", Bounds(0.0, 2.0),
+                        "nudge"),)
+
+DEVICE = Nudge()
+NOT_A_DEVICE = object()
+CLASH = Tip()  # names itself "tip", which cervixmj has
+
+class Dup(Tip):
+    name = "dup"
+    parameters = (param("traction_total_N", 1.0, "N", "one of cervixmj's", Bounds(0.0, 2.0), "dup"),)
+
+DUP = Dup()
+'''
+
+
+def _distribution(root: Path, points: str) -> Path:
+    """A distribution on ``root`` (a folder to put on sys.path): its dist-info with the entry
+    points ``points``, and its module ``toyplugin``."""
+    (root / "toyplugin.py").write_text(textwrap.dedent(PLUGIN))
+    (root / "toyboom.py").write_text('raise RuntimeError("the plug-in has a bug")\n')
+    info = root / "toyplugin-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: toyplugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(textwrap.dedent(points))
+    return root
+
+
+def _cervixmj(root: Path, *args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(root))
+    return subprocess.run([sys.executable, "-m", "cervixmj.cli", *args], env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_an_entry_point_registers_a_device_with_its_parameters(tmp_path):
+    root = _distribution(tmp_path, "[cervixmj.devices]\nnudge = toyplugin:DEVICE\n")
+    listed = _cervixmj(root, "params")
+    assert listed.returncode == 0, listed.stderr
+    assert "nudge_gain" in listed.stdout and "'nudge'" in listed.stdout
+    done = _cervixmj(root, "simulate", "--set", "device=nudge", "--set", "nudge_gain=1.5",
+                     "--set", "max_time_h=1", "--out", str(tmp_path / "run"))
+    assert done.returncode == 0, done.stderr
+    assert '"device": "nudge"' in (tmp_path / "run" / "summary.json").read_text()
+
+
+@pytest.mark.parametrize("points, says", [
+    ("[cervixmj.devices]\nbroken = no_such_module:DEVICE\n",
+     "entry point broken = no_such_module:DEVICE (group cervixmj.devices, distribution toyplugin) "
+     "cannot be loaded: ModuleNotFoundError"),
+    ("[cervixmj.tissue_laws]\nboom = toyboom:LAW\n",
+     "cannot be loaded: RuntimeError: the plug-in has a bug"),
+    ("[cervixmj.tissue_laws]\nnope = toyplugin:NOT_A_DEVICE\n", "is a object, not a TissueLaw instance"),
+    ("[cervixmj.devices]\nwrong = toyplugin:DEVICE\n", "names itself 'nudge', not 'wrong'"),
+    ("[cervixmj.devices]\ntip = toyplugin:CLASH\n", "the name 'tip' is taken"),
+    ("[cervixmj.devices]\ndup = toyplugin:DUP\n", "its parameter 'traction_total_N' is already one"),
+])
+def test_an_entry_point_that_cannot_load_is_one_line_and_exit_2(tmp_path, points, says):
+    root = _distribution(tmp_path, points)
+    done = _cervixmj(root, "params")
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr, done.stderr
+    assert done.stderr.startswith("cervixmj: error: plug-in entry point ") and says in done.stderr
