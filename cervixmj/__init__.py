@@ -3,7 +3,8 @@
 Library entry points: :func:`simulate` (MuJoCo), :func:`reference_solve` (the reduced ODE
 that judges it), :class:`Params`, :func:`load_params` and :func:`load_run` (a saved run
 back as the Trajectory that wrote it). Extension points: cervixmj.variants (models),
-cervixmj.devices, cervixmj.laws (docs/architecture.md).
+cervixmj.devices, cervixmj.laws, each a registry (cervixmj/registry.py) that other packages
+join through entry points (docs/architecture.md).
 """
 
 import os

@@ -65,7 +65,8 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", required=True, metavar="DIR")
     _add_param_args(rep)
 
-    bal = sub.add_parser("balloons", help="compare balloon geometries and tractions (full model)")
+    bal = sub.add_parser("balloons", help="compare balloon geometries and tractions "
+                         f"({variants.WHOLE_MODEL} model)")
     bal.add_argument("--out", required=True, metavar="DIR")
     bal.add_argument("--scenario", choices=SCENARIOS, default="pin")
     _add_param_args(bal)
@@ -116,8 +117,8 @@ def _parser() -> argparse.ArgumentParser:
     sa.add_argument("--out", required=True, metavar="DIR")
     _add_cluster_args(sa)
 
-    tis = sub.add_parser("tissue", help="write the paper's tissue (the schedule law's default "
-                         "K1(t)) again from the quarter model")
+    tis = sub.add_parser("tissue", help="write the paper's tissue again: K1(t) of the "
+                         f"{variants.PAPER_MODEL} model's pin run (cervixmj/data/paper_tissue.csv)")
     tis.add_argument("--out", required=True, metavar="FILE.csv")
 
     vw = sub.add_parser("view", help="live viewer in the browser (MuJoCo Studio): the induction "

@@ -11,11 +11,12 @@ A plug-in that cannot load, raises, is not an instance of the contract, names it
 otherwise or takes a name (or a parameter) already taken is left out, and remembered: asking
 for it, or :meth:`Registry.check` (which the CLI calls before any command), raises a
 :class:`PluginError` that names the entry point and the cause, so the CLI prints one line
-and exits 2 (nothing is loaded half).
+and exits 2.
 
 Entries bring parameters (``parameters``). The parameter set (cervixmj/params.py) is built
 once from every registry, when cervixmj is imported, so an entry registered in-process after
-that may declare none; one with parameters is an entry point.
+that may declare none; one with parameters is an entry point. An in-process entry exists in
+that process only: spawned workers (render workers, Dask workers) see the entry points alone.
 """
 
 from __future__ import annotations
