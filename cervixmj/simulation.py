@@ -79,7 +79,7 @@ def arm_contact_sensors(model: mujoco.MjModel, variant: variants.Variant) -> np.
     return np.array(found)
 
 
-def simulate(p: Params, scenario: str = "pin", model: str = "quarter",
+def simulate(p: Params, scenario: str = "pin", model: str = variants.PAPER_MODEL,
              progress: Callable[[float], None] | None = None) -> Trajectory:
     """Run one induction; returns sampled columns and the summary (see trajectory.py).
 

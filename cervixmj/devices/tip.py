@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from cervixmj.devices import Binding, Device
+from cervixmj.devices.base import Binding, Device
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -24,6 +24,7 @@ class _TipBinding(Binding):
 
 class Tip(Device):
     name = "tip"
+    compressible = True  # it carries no time of its own
 
     def attach(self, spec: mujoco.MjSpec, p: Params, variant: Variant) -> None:
         for suffix in variant.arm_suffixes:

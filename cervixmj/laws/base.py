@@ -1,4 +1,6 @@
 """The tissue-law contract: what a law sees before a step, and what it hands MuJoCo for it.
+(Apart from the registry, cervixmj/laws/__init__.py, so that a law module imports it
+without importing the registry that imports the law.)
 
 A law is a constitutive relation of the cervical tissue at each arm's two sprung joints,
 R1 (the pin, N m/rad) and P1 (the lateral slide, N/m). Before each step the loop gives
@@ -135,6 +137,9 @@ class TissueLaw(ABC):
 
     name: str = ""
     parameters: tuple[Param, ...] = ()
+    #: whether an accelerated (time-compressed) run may take it (phantom/scaling.py): every
+    #: time it carries is a core parameter that scaling rescales (gains, ramps, the rate)
+    compressible: bool = False
 
     def check(self, p: Params) -> None:
         """Raise ParameterError for values this law cannot use (called on every Params)."""
