@@ -190,12 +190,15 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
                            engine.qvel[:, block].reshape(shape), np.zeros((nsim, layout.n_arms)),
                            device_now[0], binding.state_names)
 
+    def contact_now() -> np.ndarray:
+        f = engine.sensordata[:, contact]
+        return np.sqrt(np.add.reduce(f * f, axis=-1))
+
     def observe(t: np.ndarray, step_s: np.ndarray) -> Observation:
         """The state now, for the law (views where the layout allows: valid until a step)."""
         seen.t_s, seen.h_s, seen.device = t, step_s, device_now[0]
         if contact is not None:
-            f = engine.sensordata[:, contact]
-            seen.contact_N = np.sqrt(np.add.reduce(f * f, axis=-1))
+            seen.contact_N = contact_now  # read when a law asks
         if block is None:
             seen.q, seen.qdot = engine.qpos[:, qadr], engine.qvel[:, qadr]
         return seen
@@ -300,6 +303,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     device_now[0] = rows[:, 0, b_dev]
     tic, n = time.perf_counter(), 0
     warned_so_far, no_reset = 0, np.zeros(nsim, dtype=bool)
+    split_now = False  # whether any induction's last step was split
     live = list(range(nsim))  # the inductions still running, as running[] says
     while live:
         n += 1
@@ -309,16 +313,20 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         engine.save(ids)
         desired = desired_steps[n]
         memory = law.snapshot() if binding.refines else None
-        if binding.refines:
+        marked = split_now  # a split step starts from the marked state; a whole one needs none
+        if marked:
             engine.mark(ids)
         k, failed = take(ids, t)
         state = binding.state(engine.qpos, engine.sensordata) if has_state else None
         if binding.refines:
             k, failed, state = split_steps(engine, law, binding, rows[:, n - 1, b_dev], state,
-                                           ids & ~failed, finest, (t, take), memory, k, failed)
+                                           ids & ~failed, finest, (t, take), memory, k, failed,
+                                           marked)
         record(n, ids & ~failed, t, desired, k, state)
         device_now[0] = rows[:, n, b_dev]
-        split += engine.substeps > 1
+        split_now = bool((engine.substeps > 1).any()) if binding.refines else False
+        if split_now:
+            split += engine.substeps > 1
         if on_time is not None and n % 500 == 0:
             on_time(float(t[0]))
         opening = (np.add.reduce(engine.qpos[:, dof_p1], axis=1) / layout.n_arms).tolist()
@@ -347,7 +355,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
                     stop(i)
             if not running[i]:
                 live.remove(i)
-        if binding.refines:  # longer steps again where half as many substeps would have done
+        if binding.refines and split_now:  # longer steps again where half as many would have done
             fewer = np.maximum(engine.substeps // 2, 1)
             enough = ~binding.refine(rows[:, n - 1, b_dev], rows[:, n, b_dev], fewer)
             engine.substeps[:] = np.where(enough, fewer, engine.substeps)
@@ -385,14 +393,17 @@ def law_step(engine, law: laws.LawRun, springs: Springs, observe: Callable[[], O
 
 def split_steps(engine, law: laws.LawRun, binding: devices.Binding, before: np.ndarray,
                 after: np.ndarray, ids: np.ndarray, finest: np.ndarray, step: tuple,
-                memory: object, k: np.ndarray, failed: np.ndarray
+                memory: object, k: np.ndarray, failed: np.ndarray, marked: bool
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Take again, in twice as many substeps, the steps the device says it could not take
     whole, until it can or the substeps reach ``finest``; the law solves each substep, from
     its state before the step. Returns the springs, failures and device states of the steps
-    finally taken (those of their last substep)."""
+    finally taken (those of their last substep). ``marked``: the engine's marked state is
+    this step's start already; if not, the saved one is (a whole step saves nothing)."""
     t, take = step
     redo = ids & binding.refine(before, after, engine.substeps) & (engine.substeps < finest)
+    if redo.any() and not marked:
+        engine.mark(ids)
     while redo.any():
         law.retry(memory, redo)
         engine.substeps[redo] *= 2

@@ -141,9 +141,11 @@ def on_off_state(q_rad: float, rate_cm_per_h: float, t: float = 3600.0) -> Obser
                        np.array([[[0.0, rate_cm_per_h / C, 0.0, 0.0]]]), np.zeros((1, 1)), np.zeros((1, 0)))
 
 
-def test_an_arm_whose_clamp_flips_back_takes_the_soft_side_and_counts_it():
+@pytest.mark.parametrize("scalar", [True, False])
+def test_an_arm_whose_clamp_flips_back_takes_the_soft_side_and_counts_it(monkeypatch, scalar):
     """A step whose end state contradicts both guesses (e > 0 with the spring off, e < 0 with
     it on: a contact coming or going inside the step) is taken clamped, K = 0, once counted."""
+    monkeypatch.setattr(PerArm, "scalar_path", scalar)
     law = rate_feedback.LAW.start([defaults("quarter")], "pin", 1)
     ids, desired = np.ones(1, dtype=bool), float(law.desired_cm_per_h(np.array([3600.0]))[0])
     law.passive(on_off_state(0.3, 0.0), ids)

@@ -103,17 +103,20 @@ class BalloonBinding(Binding):
     def state(self, qpos: np.ndarray, sensordata: np.ndarray) -> np.ndarray:
         """Balloon centre (m) after the step; total normal contact force (N) and deepest
         penetration (m) of the contacts the step was solved with."""
-        slots = sensordata[:, self.contacts].reshape(qpos.shape[0], -1, 5)  # found, force(3), dist
+        n = qpos.shape[0]
+        slots = sensordata[:, self.contacts].reshape(n, -1, 5)  # found, force(3), dist
         found = slots[..., 0] > 0
-        force = np.where(found, slots[..., 1], 0.0).sum(axis=-1)
-        depth = np.maximum(np.where(found, -slots[..., 4], 0.0).max(axis=-1), 0.0)
+        out = np.empty((n, 5 + len(self.per_arm)))
+        out[:, :3] = qpos[:, self.qpos:self.qpos + 3]
+        out[:, 3] = np.add.reduce(np.where(found, slots[..., 1], 0.0), axis=-1)
+        out[:, 4] = np.maximum(np.maximum.reduce(np.where(found, -slots[..., 4], 0.0), axis=-1), 0.0)
         arm_force = sensordata[:, self.per_arm]  # (inductions, arms, 3)
-        arms = np.sqrt(np.add.reduce(arm_force * arm_force, axis=-1))  # (as np.linalg.norm)
-        return np.concatenate([qpos[:, self.qpos:self.qpos + 3], force[:, None], depth[:, None], arms],
-                              axis=1)
+        out[:, 5:] = np.sqrt(np.add.reduce(arm_force * arm_force, axis=-1))  # (as np.linalg.norm)
+        return out
 
     def refine(self, before: np.ndarray, after: np.ndarray, substeps: np.ndarray) -> np.ndarray:
-        moved = np.linalg.norm(after[:, :3] - before[:, :3], axis=1)
+        d = after[:, :3] - before[:, :3]
+        moved = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm's arithmetic, without its overhead
         return (moved > STEP_MOVE_M * substeps) | (after[:, 4] > TUNNEL_DEPTH_M / 2.0)
 
     def through(self, states: np.ndarray) -> np.ndarray:

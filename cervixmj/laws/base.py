@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -38,7 +38,6 @@ if TYPE_CHECKING:
 ARM_JOINTS = ("R1", "P1", "P2", "R2")
 
 
-@dataclasses.dataclass(slots=True)
 class Observation:
     """The state a law may read (SI units; rows are inductions, then arms).
 
@@ -47,15 +46,28 @@ class Observation:
     each arm body (0 where the device touches nothing). ``device``: the device's state
     after the previous step (its ``state_names``, e.g. the balloon's position and force).
     ``t_s`` is the time the step ends at, ``h_s`` its length. The arrays may be views of
-    the engine's state, valid until it steps again: a law copies what it keeps."""
+    the engine's state, valid until it steps again: a law copies what it keeps.
+    ``contact_N`` may be given as a function that computes it, called only if a law reads
+    it (most laws do not: it costs a step's every observation)."""
 
-    t_s: np.ndarray  # (nsim,)
-    h_s: np.ndarray  # (nsim,)
-    q: np.ndarray  # (nsim, n_arms, 4)
-    qdot: np.ndarray  # (nsim, n_arms, 4)
-    contact_N: np.ndarray  # (nsim, n_arms)
-    device: np.ndarray  # (nsim, len(device_names))
-    device_names: tuple[str, ...] = ()
+    __slots__ = ("t_s", "h_s", "q", "qdot", "device", "device_names", "_contact", "_contact_N")
+
+    def __init__(self, t_s: np.ndarray, h_s: np.ndarray, q: np.ndarray, qdot: np.ndarray,
+                 contact_N: np.ndarray | Callable[[], np.ndarray], device: np.ndarray,
+                 device_names: tuple[str, ...] = ()):
+        self.t_s, self.h_s, self.q, self.qdot = t_s, h_s, q, qdot  # (nsim,), (nsim,), (nsim, n_arms, 4) x 2
+        self.device, self.device_names = device, device_names  # (nsim, len(device_names))
+        self.contact_N = contact_N  # (nsim, n_arms)
+
+    @property
+    def contact_N(self) -> np.ndarray:
+        if self._contact_N is None:
+            self._contact_N = self._contact()
+        return self._contact_N
+
+    @contact_N.setter
+    def contact_N(self, value: np.ndarray | Callable[[], np.ndarray]) -> None:
+        self._contact, self._contact_N = (value, None) if callable(value) else (None, value)
 
 
 @dataclasses.dataclass

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -63,29 +62,38 @@ class _Law(LawRun):
         return self.gains * np.maximum(self.error(obs), 0.0)[..., None]
 
 
-def _force(theta0, p0, v, h, r_d, l, g1, g2, fn: SimpleNamespace):
-    """(f, df/dv, df/de, e) of one arm's law on its P1 (N, N s/m, N per cm/h, cm/h) at the
-    end-of-step P1 speed ``v`` [m/s], from the step's start (R1 at ``theta0``, P1 at
-    ``p0``): the same formula on floats (``fn = FLOATS``) and on arrays (``ARRAYS``), to
-    the bit."""
+def _force(theta0: np.ndarray, p0: np.ndarray, v: np.ndarray, h, r_d, l, g1, g2
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(f, df/dv, df/de) of each arm's law on its P1 (N, N s/m, N per cm/h) at end-of-step
+    P1 speeds ``v`` [m/s], from the step's start (R1 at ``theta0``, P1 at ``p0``)."""
     p1 = p0 + h * v
-    cos1 = fn.clip(1.0 - p1 / l, -1.0, 1.0)
-    theta1, sin1 = fn.acos(cos1), fn.sqrt(1.0 - cos1 * cos1)
-    s0 = fn.sin(theta0)
-    lever = l * fn.where(s0 > 1e-6, s0, fn.maximum(sin1, 1e-12))  # dp1/dtheta at the start
-    dtheta1 = h / (l * fn.maximum(sin1, 1e-12))
+    cos1 = np.clip(1.0 - p1 / l, -1.0, 1.0)
+    theta1, sin1 = np.arccos(cos1), np.sqrt(1.0 - cos1 * cos1)
+    s0 = np.sin(theta0)
+    lever = l * np.where(s0 > 1e-6, s0, np.maximum(sin1, 1e-12))  # dp1/dtheta at the start
+    dtheta1 = h / (l * np.maximum(sin1, 1e-12))
     e = C * v - r_d
     per_e = g1 * theta1 / lever + g2 * p1
-    f = e * per_e
     df = g1 * (C * theta1 + e * dtheta1) / lever + g2 * (C * p1 + e * h)
-    return f, df, per_e, e
+    return e * per_e, df, per_e
 
 
-FLOATS = SimpleNamespace(sin=math.sin, acos=math.acos, sqrt=math.sqrt, maximum=max,
-                         clip=lambda x, lo, hi: min(max(x, lo), hi),
-                         where=lambda c, a, b: a if c else b)
-ARRAYS = SimpleNamespace(sin=np.sin, acos=np.arccos, sqrt=np.sqrt, maximum=np.maximum,
-                         clip=np.clip, where=np.where)
+def _force_one(theta0: float, p0: float, v: float, h: float, r_d: float, l: float, g1: float,
+               g2: float) -> tuple[float, float, float]:
+    """:func:`_force` of one arm in floats: the same operations in the same order, so the
+    same numbers to the bit (numpy's sin, arccos and sqrt are libm's here:
+    tests/test_controller.py holds the two paths equal); numpy's overhead on arrays of four
+    was most of a run's time."""
+    p1 = p0 + h * v
+    cos1 = min(max(1.0 - p1 / l, -1.0), 1.0)
+    theta1, sin1 = math.acos(cos1), math.sqrt(1.0 - cos1 * cos1)
+    s0 = math.sin(theta0)
+    lever = l * (s0 if s0 > 1e-6 else max(sin1, 1e-12))
+    dtheta1 = h / (l * max(sin1, 1e-12))
+    e = C * v - r_d
+    per_e = g1 * theta1 / lever + g2 * p1
+    df = g1 * (C * theta1 + e * dtheta1) / lever + g2 * (C * p1 + e * h)
+    return e * per_e, df, per_e
 
 
 _REDO, _DONE = np.ones(1, dtype=bool), np.zeros(1, dtype=bool)  # one induction's answers
@@ -136,15 +144,19 @@ class PerArm(_Law):
         self.applied = Passive(None, np.zeros((n, n_arms, 2)), None, np.zeros((n, n_arms, 2)))
         self.k = np.zeros((n, n_arms, 2))
         self.one = n == 1 and self.scalar_path
+        # one induction's step in Python floats and lists (_passive_one, _settle_one)
+        self._h1 = self._rd1 = 0.0
+        self._q01, self._v1, self._on1 = [], [], []
+        self._fl1, self._cycled1, self._tries1 = [False] * n_arms, False, 0
         self.set_point = params[0]  # of one induction alone, read in floats
         self._g = (float(self.gains[0, 0, 0]), float(self.gains[0, 0, 1]), float(self.l[0, 0]))
 
     def passive(self, obs: Observation, ids: np.ndarray) -> Passive:
         if self.one:
-            if self.fresh[0]:
-                self.q0[0], self.h[0], self.fresh[0] = obs.q[0, :, :2], obs.h_s[0], False
-                self.r_d[0] = control.desired_radius_rate_cm_per_h(self.set_point, float(obs.t_s[0]))
-                self.v[0] = obs.qdot[0, :, 1]
+            if self.fresh[0]:  # a new step: its start, in floats
+                self.fresh[0], self._h1, self._q01 = False, float(obs.h_s[0]), obs.q[0, :, :2].tolist()
+                self._rd1 = control.desired_radius_rate_cm_per_h(self.set_point, float(obs.t_s[0]))
+                self._v1, self._on1 = obs.qdot[0, :, 1].tolist(), self.on[0].tolist()
             return self._passive_one(obs)
         new = ids & self.fresh
         if new.any():
@@ -152,8 +164,8 @@ class PerArm(_Law):
             self.r_d[new] = self.desired_cm_per_h(obs.t_s)[new]
             self.v[new] = obs.qdot[new][..., 1]
             self.fresh &= ~new
-        f, df, _, _ = _force(self.q0[..., 0], self.q0[..., 1], self.v, self.h[:, None],
-                          self.r_d[:, None], self.l, self.gains[..., 0], self.gains[..., 1], ARRAYS)
+        f, df, _ = _force(self.q0[..., 0], self.q0[..., 1], self.v, self.h[:, None],
+                          self.r_d[:, None], self.l, self.gains[..., 0], self.gains[..., 1])
         df = np.maximum(df, 0.0)  # a damping, never a negative one
         out = self.applied
         out.damping[..., 1] = np.where(self.on, df, 0.0)
@@ -162,14 +174,13 @@ class PerArm(_Law):
 
     def _passive_one(self, obs: Observation) -> Passive:
         g1, g2, l = self._g
-        h, r_d, q = float(self.h[0]), float(self.r_d[0]), self.q0[0]
+        h, r_d, q0, v, on = self._h1, self._rd1, self._q01, self._v1, self._on1
         damping, bias = self.applied.damping[0], self.applied.bias[0]
         for a in range(self.n_arms):
-            if self.on[0, a]:
-                v = float(self.v[0, a])
-                f, df, _, _ = _force(float(q[a, 0]), float(q[a, 1]), v, h, r_d, l, g1, g2, FLOATS)
+            if on[a]:
+                f, df, _ = _force_one(q0[a][0], q0[a][1], v[a], h, r_d, l, g1, g2)
                 df = max(df, 0.0)
-                damping[a, 1], bias[a, 1] = df, df * v - f
+                damping[a, 1], bias[a, 1] = df, df * v[a] - f
             else:
                 damping[a, 1] = bias[a, 1] = 0.0
         return self.applied
@@ -184,8 +195,8 @@ class PerArm(_Law):
         clamp = cycling & self.on  # stepped on: once more, clamped
         flip = wrong & ~self.flipped
         # where it is on as it should be: was the linearisation good at the speed reached?
-        f, _, per_e, _ = _force(self.q0[..., 0], self.q0[..., 1], v1, self.h[:, None], self.r_d[:, None],
-                                self.l, self.gains[..., 0], self.gains[..., 1], ARRAYS)
+        f, _, per_e = _force(self.q0[..., 0], self.q0[..., 1], v1, self.h[:, None], self.r_d[:, None],
+                             self.l, self.gains[..., 0], self.gains[..., 1])
         applied = self.applied.bias[..., 1] - self.applied.damping[..., 1] * v1  # = -f~(v1)
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged run: its checks say so
             off_by = np.abs(applied + f) / np.maximum(per_e, 1e-300)  # in e: cm/h
@@ -206,38 +217,37 @@ class PerArm(_Law):
         return self.gains * (np.maximum(e, 0.0) * self.on)[..., None], redo
 
     def _settle_one(self, after: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`settle` of one induction, in floats and lists (the same decisions)."""
         g1, g2, l = self._g
-        r_d, on, flipped = float(self.r_d[0]), self.on[0], self.flipped[0]
-        h, q, qdot = float(self.h[0]), self.q0[0], after.qdot[0]
-        damping, bias, k = self.applied.damping[0], self.applied.bias[0], self.k[0]
-        redo, cycled = False, bool(self.cycled[0])
+        h, r_d, q0, v, on, flipped = self._h1, self._rd1, self._q01, self._v1, self._on1, self._fl1
+        damping, bias = self.applied.damping[0].tolist(), self.applied.bias[0].tolist()
+        k = self.k[0]
+        redo, cycled = False, self._cycled1
         tol = max(self.tol_cm_per_h, self.rel_tol * abs(r_d))
-        for a in range(self.n_arms):
-            v1 = float(qdot[a, 1])
+        for a, v1 in enumerate(after.qdot[0, :, 1].tolist()):
             e = C * v1 - r_d
-            was_on = bool(on[a])
+            was_on = on[a]
             wrong = (e > 0.0) != was_on
-            cycling = wrong and bool(flipped[a])
+            cycling = wrong and flipped[a]
             clamp = cycling and was_on
             flip = wrong and not flipped[a]
             if was_on and not wrong:
-                f, _, per_e, _ = _force(float(q[a, 0]), float(q[a, 1]), v1, h, r_d, l, g1, g2, FLOATS)
-                applied = float(bias[a, 1]) - float(damping[a, 1]) * v1
-                if abs(applied + f) / max(per_e, 1e-300) > tol:
-                    self.v[0, a] = v1
+                f, _, per_e = _force_one(q0[a][0], q0[a][1], v1, h, r_d, l, g1, g2)
+                if abs(bias[a][1] - damping[a][1] * v1 + f) / max(per_e, 1e-300) > tol:
+                    v[a] = v1
                     redo = True
             on[a] = (e > 0.0) if flip else (was_on and not clamp)
             flipped[a] = flipped[a] or flip or clamp
             cycled = cycled or cycling
             redo = redo or flip or clamp
             k[a, 0], k[a, 1] = (g1 * e, g2 * e) if (on[a] and e > 0.0) else (0.0, 0.0)
-        self.tries[0] += 1
-        if redo and self.tries[0] >= self.max_tries - 1:  # accepted as it is (as above)
+        self._tries1 += 1
+        if redo and self._tries1 >= self.max_tries - 1:  # accepted as it is (as in settle)
             redo, cycled = False, True
-        self.cycled[0] = cycled
+        self._cycled1, self.on[0] = cycled, on  # (on: the array snapshot() reads)
         if not redo:
             self.discontinuities[0] += cycled
-            flipped[:], self.cycled[0], self.fresh[0], self.tries[0] = False, False, True, 0
+            self._fl1, self._cycled1, self.fresh[0], self._tries1 = [False] * self.n_arms, False, True, 0
         return self.k, (_REDO if redo else _DONE)
 
     def snapshot(self) -> object:
@@ -247,6 +257,8 @@ class PerArm(_Law):
         on, disc = snapshot  # type: ignore[misc]
         self.on[ids], self.discontinuities[ids] = on[ids], disc[ids]
         self.fresh[ids] = True
+        if self.one:  # the step's scratch in floats starts again too
+            self._fl1, self._cycled1, self._tries1 = [False] * self.n_arms, False, 0
 
 
 class Shared(_Law):
