@@ -14,9 +14,11 @@ holds them bit-identical).
 
 ``substeps[i]`` splits induction i's step into that many MuJoCo steps of timestep / substeps
 (the loop raises it for a step a device cannot take whole, docs/numerics.md); ``step`` then
-takes one of them, from the saved state, because the tissue law solves each substep
-(``mark`` keeps the state the split step started from, ``rewind`` goes back to it). With 1,
-the default, a step is one ``mj_step`` at the model's own timestep.
+takes them all, from the saved state, in one call (``mj_step``'s ``nstep``; the batch's
+threads take each induction's at once), with the law's passive properties of the step;
+``step(ids, one_substep=True)`` takes one (the replay of an event's step, substep by
+substep). ``mark`` keeps the state a step that may be split started from, ``rewind`` goes
+back to it. With 1, the default, a step is one ``mj_step`` at the model's own timestep.
 """
 
 from __future__ import annotations
@@ -108,7 +110,7 @@ class Single:
         self._applied[:] = self._bias
         self._clean = True
 
-    def step(self, ids: np.ndarray) -> None:
+    def step(self, ids: np.ndarray, one_substep: bool = False) -> None:
         if not self._clean:
             mujoco.mj_setState(self.model, self.data, self._saved, _STATE)
             self._applied[:] = self._bias
@@ -118,7 +120,7 @@ class Single:
             mujoco.mj_step(self.model, self.data)
         else:
             self.model.opt.timestep = self.timestep / m
-            mujoco.mj_step(self.model, self.data)
+            mujoco.mj_step(self.model, self.data, nstep=1 if one_substep else m)
             self.model.opt.timestep = self.timestep
         self.steps[0] += 1
 
@@ -166,7 +168,7 @@ class Batched:
         self._saved[ids] = self._start[ids]
         self.batch.state[ids] = self._saved[ids]
 
-    def step(self, ids: np.ndarray) -> None:
+    def step(self, ids: np.ndarray, one_substep: bool = False) -> None:
         state = self.batch.state
         state[ids] = self._saved[ids]
         self._qfrc[ids] = self._bias[ids]
@@ -176,7 +178,7 @@ class Batched:
         for m in np.unique(self.substeps[ids & ~whole]):
             group = ids & (self.substeps == m)
             self._split_timestep(group, int(m))
-            self.batch.step(group)
+            self.batch.step(group, nstep=1 if one_substep else int(m))
             self._split_timestep(group, 1)
         self.steps[ids] += 1
 

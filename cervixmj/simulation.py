@@ -209,34 +209,21 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h
         return out
 
-    substep_passive = (np.zeros((nsim, int(finest.max()), 4, layout.n_arms, 2)) if binding.refines
-                       else None)
+    step_passive = np.zeros((nsim, 4, layout.n_arms, 2)) if binding.refines else None
 
     def take(sel: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The step ending at ``t`` of the inductions ``sel``: one law step, or for a split
-        step engine.substeps[i] steps of timestep / substeps, each solved by the law (whose
-        passive properties ``substep_passive`` keeps). A law that saw only the whole step's
-        end would miss what happens inside it: a balloon dropping through a ring and pushing
-        the arms open, then coming to rest (docs/numerics.md, "Substeps")."""
-        m = engine.substeps
-        if (m[sel] == 1).all():
-            k, failed, _ = solve(sel, t, h)
+        """The step ending at ``t`` of the inductions ``sel``, the law in the loop; a split
+        step (engine.substeps[i] > 1) is taken from the step's start in that many MuJoCo
+        steps of timestep / substeps in one call, with the law's passive properties of the
+        step, which ``step_passive`` keeps. The law's damping acts in every substep, so a
+        balloon dropping through a ring inside the step meets the tissue's resistance at
+        the speed it drops with (docs/numerics.md, "Substeps")."""
+        if binding.refines and (engine.substeps[sel] > 1).any():
+            engine.rewind(sel)
+            k, failed, passive = solve(sel, t, h)
+            step_passive[sel] = passive.stacked()[sel]
             return k, failed
-        engine.rewind(sel)
-        top = int(m[sel].max())
-        every = np.where(sel, top // np.minimum(m, top), 1)
-        k = np.zeros((nsim, layout.n_arms, 2))
-        failed = np.zeros(nsim, dtype=bool)
-        active = sel.copy()
-        for j in range(1, top + 1):
-            due = active & (j % every == 0)
-            if not due.any():
-                continue
-            engine.save(due)
-            kc, fc, pc = solve(due, t - h + j * h / top, h / m)
-            k[due], failed[due] = kc[due], fc[due]
-            substep_passive[due, j // every[due] - 1] = pc.stacked()[due]
-            active &= ~fc
+        k, failed, _ = solve(sel, t, h)
         return k, failed
 
     def record(n: int, ok: np.ndarray, t: np.ndarray, desired: np.ndarray, k: np.ndarray,
@@ -260,16 +247,15 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         its last row is the state then (not the arms' recoil in the rest of the step)."""
         m = int(engine.substeps[i])
         states, only = [], np.arange(nsim) == i
-        for j in range(1, m + 1):  # again from the step's start, with each substep's law
-            engine.set_passive(springs, Passive.unstack(substep_passive[:, j - 1]), only)
-            if j == 1:
-                engine.rewind(only)
-            else:
-                engine.save(only)
-            engine.step(only)
+        engine.set_passive(springs, Passive.unstack(step_passive), only)
+        engine.rewind(only)
+        for _ in range(m):  # again from the step's start, a substep at a time
+            engine.step(only, one_substep=True)
+            engine.save(only)
             states.append(binding.state(engine.qpos[i:i + 1], engine.sensordata[i:i + 1])[0])
             if binding.check(states[-1], float(t[i]), params[i]) == event:
                 break
+        j = len(states)
         rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h
         ended = t.copy()
         ended[i] = t[i] - h[i] + j * h[i] / m
