@@ -172,10 +172,11 @@ class Batched:
         state = self.batch.state
         state[ids] = self._saved[ids]
         self._qfrc[ids] = self._bias[ids]
-        whole = ids & (self.substeps == 1)
+        split = ids & (self.substeps > 1)
+        whole = ids & ~split
         if whole.any():  # the common case: no model touched
             self.batch.step(whole)
-        for m in np.unique(self.substeps[ids & ~whole]):
+        for m in (np.unique(self.substeps[split]) if split.any() else ()):
             group = ids & (self.substeps == m)
             self._split_timestep(group, int(m))
             self.batch.step(group, nstep=1 if one_substep else int(m))
@@ -188,8 +189,19 @@ class Batched:
             self._models[i].opt.timestep = self.timestep[i] / m
 
     def set_passive(self, springs: Springs, passive: Passive, ids: np.ndarray) -> None:
-        for i in np.nonzero(ids)[0]:
-            self._passives[i].set(springs, passive, i)
+        rows = np.nonzero(ids)[0].tolist()
+        first = self._passives[rows[0]] if rows else None
+        if first is not None and passive.stiffness is None and passive.springref is None \
+                and not first.set_before - {"damping"} and passive.damping is not None:
+            # the rate-feedback law's case, one write a model: its damping on the joints' own
+            dofs, damping = springs.dofs, passive.damping
+            for i in rows:
+                own = self._passives[i]
+                own.damping[dofs] = own.own_damping[dofs] + damping[i]
+                own.set_before.add("damping")
+        else:
+            for i in rows:
+                self._passives[i].set(springs, passive, i)
         rows = np.nonzero(ids)[0]
         bias = 0.0 if passive.bias is None else passive.bias[rows]
         self._bias[rows[:, None, None], springs.dofs[None]] = bias
