@@ -1,18 +1,26 @@
-# The two commands of the README: `make demo` and `make test`.
+# The two commands of the README: `make demo` and `make test`. Both install the exact versions
+# of requirements.lock (docs/dependencies.md); `make test-latest` runs the suite on the newest
+# versions that pyproject.toml allows, `make lock` writes those into the lock, and
+# `make results` regenerates docs/results/ and the README's generated blocks.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+LOCK := requirements.lock
+LATEST := .venv-latest
+# make results: the revision whose speed the speed tables compare against (in turns, same run);
+# empty (make results AGAINST=) measures this tree alone.
+AGAINST ?= a398ab1
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-latest lint bench results lock clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
-# Reinstall when the project's metadata changes.
-$(STAMP): pyproject.toml | $(BIN)/python
+# Reinstall when the project's metadata or the lock changes.
+$(STAMP): pyproject.toml $(LOCK) | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet --no-compile -e '.[dev]'
+	$(BIN)/python -m pip install --quiet --no-compile -c $(LOCK) -e '.[dev]'
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -33,11 +41,46 @@ $(CHROMIUM):
 test: $(STAMP) | $(CHROMIUM)
 	$(BIN)/python -m pytest -q -n 2
 
+# The same suite on the newest versions pyproject.toml allows, in its own venv (eager: every
+# dependency upgraded, not only the missing ones). It prints where they differ from the lock.
+test-latest: | $(CHROMIUM)
+	test -x $(LATEST)/bin/python || $(PYTHON) -m venv $(LATEST)
+	$(LATEST)/bin/python -m pip install --quiet --upgrade pip
+	$(LATEST)/bin/python -m pip install --quiet --no-compile --upgrade --upgrade-strategy eager -e '.[dev]'
+	@grep -v '^#' $(LOCK) > $(LATEST)/lock.txt
+	@$(LATEST)/bin/python -m pip freeze --exclude-editable > $(LATEST)/installed.txt
+	@diff $(LATEST)/lock.txt $(LATEST)/installed.txt && echo "test-latest: the newest versions are the lock's" \
+		|| echo "test-latest: the newest versions differ from the lock (above: < lock, > installed)"
+	CERVIXMJ_UNLOCKED=1 $(LATEST)/bin/python -m pytest -q -n 2
+
 lint: $(STAMP)
 	$(BIN)/ruff check cervixmj tests viz benchmarks
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_induction.py
 
+# Every table that README.md quotes, into docs/results/ and README's generated blocks
+# (10-20 minutes; run it on an otherwise idle machine).
+results: $(STAMP)
+	$(BIN)/python benchmarks/results.py $(if $(AGAINST),--against $(AGAINST))
+
+# Rewrite requirements.lock with the newest versions pyproject.toml allows (then: make test,
+# make results, and docs/dependencies.md's notes on what changed).
+lock:
+	rm -rf .venv-lock
+	$(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install --quiet --upgrade pip
+	.venv-lock/bin/python -m pip install --quiet --no-compile -e '.[dev]'
+	{ echo "# The exact versions that README.md's and docs/results/'s numbers were measured with: a pip"; \
+	  echo "# constraints file (docs/dependencies.md). make demo/test/lint/bench/results install with"; \
+	  echo "#     pip install -c requirements.lock -e '.[dev]'"; \
+	  echo "# Made by \`make lock\`: a fresh venv, pip install -e '.[dev]' (the newest versions that"; \
+	  echo "# pyproject.toml allows), then pip freeze --exclude-editable (every transitive dependency,"; \
+	  echo "# sorted by name). Do not edit by hand: change pyproject.toml and run \`make lock\` again."; \
+	  echo "# $$(.venv-lock/bin/python -V) on $$(uname -s) $$(uname -m)."; \
+	  .venv-lock/bin/python -m pip freeze --exclude-editable; } > $(LOCK).tmp
+	mv $(LOCK).tmp $(LOCK)
+	rm -rf .venv-lock
+
 clean:
-	rm -rf $(VENV) results
+	rm -rf $(VENV) $(LATEST) .venv-lock results
