@@ -51,7 +51,8 @@ def cases() -> dict:
 
 
 def measure(repeats: int) -> dict[str, dict]:
-    """Median loop wall time (s) and the last summary's end, per case."""
+    """Median loop wall time (s), the last summary's end and its mj_step calls per step (None
+    for the scipy reference), per case."""
     runs = cases()
     next(iter(runs.values()))()  # warm-up: imports, first compile
     out = {}
@@ -59,7 +60,8 @@ def measure(repeats: int) -> dict[str, dict]:
         results = [fn() for _ in range(repeats)]
         s = results[-1].summary
         out[name] = {"wall_s": statistics.median(r.summary["wall_time_s"] for r in results),
-                     "end_time_h": s["end_time_h"], "end_reason": s["end_reason"]}
+                     "end_time_h": s["end_time_h"], "end_reason": s["end_reason"],
+                     "mj_steps_per_step": s.get("controller_probes_per_step")}
     return out
 
 

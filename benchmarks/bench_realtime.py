@@ -1,7 +1,7 @@
 """Real time: can the phantom's loop keep up with the wall clock at 1 kHz? Real-time factor
 and step-latency percentiles of the full model with the controller in the loop.
 
-    .venv/bin/python benchmarks/bench_realtime.py [--duration-s 45] [--window-s 5] [--repeats 3]
+    .venv/bin/python benchmarks/bench_realtime.py [--duration-s 45] [--window-s 5] [--repeats 3] [--json]
     .venv/bin/python benchmarks/bench_realtime.py --accuracy [--durations 15 20 30 45]
 
 Rows (each the median of --repeats runs; the window: the first --window-s simulated seconds
@@ -25,6 +25,7 @@ PredictiveController at 100 and 1000 states a second, and PhantomController's ex
 from __future__ import annotations
 
 import argparse
+import json
 import socket
 import statistics
 import subprocess
@@ -161,6 +162,7 @@ def main() -> None:
     ap.add_argument("--window-s", type=float, default=5.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--accuracy", action="store_true", help="whole inductions on the bench instead")
+    ap.add_argument("--json", action="store_true", help="print the rows as one JSON line")
     ap.add_argument("--durations", type=float, nargs="+", default=[15.0, 20.0, 30.0, 45.0])
     args = ap.parse_args()
     if args.accuracy:
@@ -175,16 +177,22 @@ def main() -> None:
                 _params(args.duration_s, args.window_s, "tip"))),
             ("bench over TCP, 1 kHz lockstep (per state)", lambda: bench_over_tcp(
                 args.duration_s, args.window_s))]
-    print(f"first {args.window_s:g} s of a {args.duration_s:g} s accelerated induction, 1 ms steps; "
-          f"median of {args.repeats} runs")
-    print("| loop | real-time factor | p50 [ms] | p99 [ms] | max [ms] |")
-    print("|---|---|---|---|---|")
+    if not args.json:
+        print(f"first {args.window_s:g} s of a {args.duration_s:g} s accelerated induction, 1 ms steps; "
+              f"median of {args.repeats} runs")
+        print("| loop | real-time factor | p50 [ms] | p99 [ms] | max [ms] |")
+        print("|---|---|---|---|---|")
+    out = {}
     for name, run in rows:
         results = [run() for _ in range(args.repeats)]
         rtf = statistics.median(r[0] for r in results)
         pct = [statistics.median(float(np.percentile(1e3 * r[1], q)) for r in results) for q in (50, 99)]
         worst = statistics.median(float(1e3 * r[1].max()) for r in results)
-        print(f"| {name} | {rtf:.3g} | {pct[0]:.3f} | {pct[1]:.3f} | {worst:.3f} |", flush=True)
+        out[name] = {"real_time_factor": rtf, "p50_ms": pct[0], "p99_ms": pct[1], "max_ms": worst}
+        if not args.json:
+            print(f"| {name} | {rtf:.3g} | {pct[0]:.3f} | {pct[1]:.3f} | {worst:.3f} |", flush=True)
+    if args.json:
+        print(json.dumps(out))
 
 
 if __name__ == "__main__":

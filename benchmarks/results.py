@@ -1,0 +1,468 @@
+"""`make results`: regenerate every table that README.md quotes, into docs/results/, and the
+README's generated blocks from them.
+
+    .venv/bin/python benchmarks/results.py [--against REV] [--only NAME ...]
+    .venv/bin/python benchmarks/results.py --render     # blocks and .md again from the .json
+
+Each table is ``docs/results/NAME.json`` (its rows, the command that made them, and a stamp:
+the commit, whether the tree was dirty, the versions of Python and of the packages the numbers
+depend on, read at run time) and ``NAME.md``, rendered from the JSON by :func:`markdown`. A
+Markdown file (README.md, docs/*.md) quotes a table between ``<!-- results:NAME -->`` and
+``<!-- /results -->``; :func:`update_blocks` writes NAME.md there byte for byte, and
+tests/test_readme_results.py fails when one differs. The numbers come from the project's own
+commands (``cervixmj reproduce``, ``balloons``, ``sensitivity``, whose run folders stay in
+results/make-results/) and benchmarks (bench_induction, bench_realtime, bench_sweep,
+bench_render, with ``--json``); ``--against REV`` also measures REV's speed in turns with this
+tree (benchmarks/turns.py), so that the ratios come from one run on one machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib.metadata
+import json
+import math
+import os
+import platform
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "docs" / "results"
+RUNS = ROOT / "results" / "make-results"
+LOCK = ROOT / "requirements.lock"
+SOBOL_CONFIG = "docs/examples/sobol_traction_paper_tissue.toml"
+#: Markdown files whose generated blocks make results rewrites (and the test checks)
+DOCUMENTS = ("README.md", "docs/*.md")
+#: packages whose versions every table is stamped with, besides Python
+CORE = ("mujoco", "numpy", "scipy")
+#: the packages the README names (versions.md), in this order
+NAMED = ("mujoco", "numpy", "scipy", "SALib", "pyarrow", "dask", "matplotlib", "mediapy",
+         "imageio-ffmpeg", "PyOpenGL", "rerun-sdk")
+BLOCK = re.compile(r"<!-- results:([\w.-]+) -->\n(.*?)<!-- /results -->", re.S)
+#: outputs of make results that do not make the tree dirty
+OUTPUTS = ("docs/results", *DOCUMENTS)
+
+
+# ---------------------------------------------------------------- tables: JSON -> Markdown
+
+def fmt(value: Any, spec: str = ".4g") -> str:
+    """A cell: '' for None/NaN, numbers by ``spec``, anything else as text."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return ""
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return format(value, spec)
+    return str(value)
+
+
+def stamp_line(source: str, stamp: dict[str, Any]) -> str:
+    versions = ", ".join(f"{k} {v}" for k, v in stamp["versions"].items())
+    tree = "dirty tree" if stamp["dirty"] else "clean tree"
+    return f"<sub>From `{source}`, `make results` at {stamp['commit'][:9]} ({tree}); {versions}.</sub>"
+
+
+def markdown(table: dict[str, Any]) -> str:
+    """NAME.md from NAME.json: the table (or the project's own Markdown, for ``clinic``), the
+    notes, the source command and the stamp."""
+    if table["name"] == "clinic":
+        from cervixmj import clinic
+
+        body = clinic.comparison(table["rows"])
+    else:
+        cols = table["columns"]
+        body = "\n".join(["| " + " | ".join(c["label"] for c in cols) + " |",
+                          "|" + "---|" * len(cols)]
+                         + ["| " + " | ".join(fmt(r.get(c["key"]), c.get("fmt", ".4g")) for c in cols) + " |"
+                            for r in table["rows"]])
+    lines = [body, ""]
+    if table.get("notes"):
+        lines += [table["notes"], ""]
+    lines.append(stamp_line(table["source"], table["stamp"]))
+    return "\n".join(lines) + "\n"
+
+
+def write_table(name: str, columns: Sequence[tuple[str, str] | tuple[str, str, str]],
+                rows: list[dict[str, Any]], source: str, stamp: dict[str, Any],
+                notes: str = "", **extra: Any) -> None:
+    """NAME.json and NAME.md into docs/results/ (columns: (key, label[, format]))."""
+    table = {"name": name, "source": source, "notes": notes,
+             "columns": [dict(zip(("key", "label", "fmt"), c)) for c in columns],
+             "rows": [{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                       for k, v in r.items()} for r in rows],
+             "stamp": stamp, **extra}
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / f"{name}.json").write_text(json.dumps(table, indent=1) + "\n", encoding="utf-8")
+    (OUT / f"{name}.md").write_text(markdown(table), encoding="utf-8")
+    print(f"[results] wrote docs/results/{name}.md and .json", flush=True)
+
+
+# ---------------------------------------------------------------- generated blocks
+
+def documents() -> list[Path]:
+    return sorted({p for pattern in DOCUMENTS for p in ROOT.glob(pattern)})
+
+
+def blocks(text: str) -> list[tuple[str, str]]:
+    """(NAME, content) of every generated block in a Markdown text."""
+    return [(m.group(1), m.group(2)) for m in BLOCK.finditer(text)]
+
+
+def update_blocks(text: str, read: Callable[[str], str]) -> str:
+    """The text with every block's content replaced by ``read(NAME)``."""
+    return BLOCK.sub(lambda m: f"<!-- results:{m.group(1)} -->\n{read(m.group(1))}<!-- /results -->", text)
+
+
+def rewrite_documents() -> None:
+    for path in documents():
+        text = path.read_text(encoding="utf-8")
+        new = update_blocks(text, lambda name: (OUT / f"{name}.md").read_text(encoding="utf-8"))
+        if new != text:
+            path.write_text(new, encoding="utf-8")
+            print(f"[results] updated the generated blocks of {path.relative_to(ROOT)}", flush=True)
+
+
+def render_all() -> None:
+    """Every NAME.md again from its JSON, then the blocks (no simulation)."""
+    for path in sorted(OUT.glob("*.json")):
+        table = json.loads(path.read_text(encoding="utf-8"))
+        path.with_suffix(".md").write_text(markdown(table), encoding="utf-8")
+    rewrite_documents()
+
+
+# ---------------------------------------------------------------- stamp
+
+def lock_pins(path: Path = LOCK) -> dict[str, str]:
+    """{normalised name: version} of requirements.lock."""
+    pins = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, version = line.split("==")
+            pins[normalise(name)] = version.strip()
+    return pins
+
+
+def normalise(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=ROOT, check=True, capture_output=True, text=True).stdout
+
+
+def tree_state() -> tuple[str, bool]:
+    """The commit, and whether anything but make results' own outputs differs from it."""
+    excluded = [f":(exclude,glob){p}" for p in (OUTPUTS[0] + "/**", *OUTPUTS[1:])]
+    dirty = git("status", "--porcelain", "--", ".", *excluded).strip() != ""
+    return git("rev-parse", "HEAD").strip(), dirty
+
+
+def make_stamp(commit: str, dirty: bool, packages: Iterable[str] = ()) -> dict[str, Any]:
+    versions = {"python": platform.python_version()}
+    for name in (*CORE, *packages):
+        versions[name] = importlib.metadata.version(name)
+    return {"commit": commit, "dirty": dirty, "versions": versions}
+
+
+def check_lock() -> list[str]:
+    """The installed packages that differ from requirements.lock ('name installed, lock pin')."""
+    out = []
+    for name, pin in lock_pins().items():
+        try:
+            have = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            have = "missing"
+        if have != pin:
+            out.append(f"{name} {have} (lock {pin})")
+    return out
+
+
+# ---------------------------------------------------------------- running things
+
+def say(text: str) -> None:
+    print(f"[results] {text}", flush=True)
+
+
+def cervixmj(*args: str) -> None:
+    """A cervixmj command, its progress lines passed through."""
+    cmd = [sys.executable, "-m", "cervixmj.cli", *args]
+    say("$ cervixmj " + " ".join(args))
+    subprocess.run(cmd, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+
+
+def bench_json(script: str, args: list[str], against: str | None, rounds: int) -> dict[str, list[dict]]:
+    """{tree: [JSON of each round]} of ``benchmarks/SCRIPT --json ARGS``: this tree alone, or
+    REV and this tree in turns (benchmarks/turns.py), one round at a time."""
+    path = str(ROOT / "benchmarks" / script)
+    if against is None:
+        say(f"$ {script} {' '.join(args)}")
+        proc = subprocess.run([sys.executable, path, "--json", *args], cwd=ROOT, check=True,
+                              stdout=subprocess.PIPE, text=True)
+        return {"this tree": [json.loads(proc.stdout.strip().splitlines()[-1])]}
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from turns import in_turns
+
+    got: dict[str, list[dict]] = {}
+    for k in range(rounds):
+        say(f"$ {script} {' '.join(args)}: {against} and this tree in turns, round {k + 1} of {rounds}")
+        for tree, runs in in_turns(against, path, lambda ours: ["--json", *args], 1).items():
+            got.setdefault(tree, []).extend(runs)
+    return got
+
+
+def timed(name: str, fn: Callable[[], None]) -> None:
+    tic = time.perf_counter()
+    say(f"--- {name} ---")
+    fn()
+    say(f"{name}: done in {time.perf_counter() - tic:.0f} s")
+
+
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """A project CSV table, numbers as floats, empty cells as NaN."""
+    def value(v: str) -> Any:
+        try:
+            return float(v) if v != "" else math.nan
+        except ValueError:
+            return v
+
+    with path.open(encoding="utf-8", newline="") as f:
+        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+# ---------------------------------------------------------------- the tables
+
+def paper(stamp: Callable[..., dict]) -> None:
+    """The paper's scenarios (cervixmj reproduce) and the agreement with the reference."""
+    from cervixmj.outputs import read_csv
+
+    out = RUNS / "reproduce"
+    shutil.rmtree(out, ignore_errors=True)
+    cervixmj("reproduce", "--out", str(out))
+    rows = read_rows(out / "comparison.csv")
+    write_table("reproduce", [("scenario", "scenario"), ("quantity", "quantity"), ("paper", "paper"),
+                              ("mujoco", "MuJoCo"), ("reference_ode", "reference ODE")],
+                rows, "cervixmj reproduce", stamp())
+    worst = {"dilation": 0.0, "end": 0.0, "k": 0.0, "closure": 0.0}
+    for scenario in ("pin", "slide", "both"):
+        run, ref = out / scenario, out / f"{scenario}_reference"
+        e, r = read_csv(run / "trajectory.csv"), read_csv(ref / "trajectory.csv")
+        se = json.loads((run / "summary.json").read_text())
+        sr = json.loads((ref / "summary.json").read_text())
+        dil = np.abs(e["dilation_cm"] - np.interp(e["time_s"], r["time_s"], r["dilation_cm"])).max()
+        worst["dilation"] = max(worst["dilation"], float(dil))
+        worst["end"] = max(worst["end"], abs(se["end_time_h"] / sr["end_time_h"] - 1) * 100)
+        for k in ("max_k1_Nm_per_rad", "max_k2_N_per_m"):
+            if sr[k]:
+                worst["k"] = max(worst["k"], abs(se[k] / sr[k] - 1) * 100)
+        worst["closure"] = max(worst["closure"], se["max_closure_error_cm"])
+    write_table("accuracy", [("check", "check"), ("tolerance", "tolerance (tests)"),
+                             ("measured", "measured, defaults, worst of pin/slide/both", ".2g")],
+                [{"check": c, "tolerance": t, "measured": worst[k]} for c, t, k in (
+                    ("dilation, every sample [cm]", "≤ 0.02", "dilation"), ("end time [%]", "≤ 1", "end"),
+                    ("max K1 / max K2 [%]", "≤ 3", "k"), ("Eq. 4 loop closure [cm]", "< 0.001", "closure"))],
+                "cervixmj reproduce (its runs against their *_reference twins)", stamp())
+
+
+BALLOON_COLUMNS = [("balloon", "balloon"), ("tissue_law", "tissue law"), ("end_reason", "end"),
+                   ("expulsion_time_h", "expulsion [h]"),
+                   ("dilation_at_expulsion_cm", "dilation at expulsion [cm]"),
+                   ("time_to_3cm_h", "time to 3 cm [h]"),
+                   ("balloon_width_at_passage_cm", "width at passage [cm]"),
+                   ("max_volume_error_pct", "max volume error [%]"),
+                   ("max_k1_Nm_per_rad", "max K1 [N m/rad]")]
+
+
+def balloons(stamp: Callable[..., dict]) -> None:
+    """The balloon comparison (cervixmj balloons), its 0.5 kg rows, the traction rows and the clinic."""
+    out = RUNS / "balloons"
+    shutil.rmtree(out, ignore_errors=True)
+    cervixmj("balloons", "--out", str(out))
+    rows = read_rows(out / "balloons.csv")
+    source = "cervixmj balloons"
+    write_table("balloons", [(k, k) for k in rows[0]], rows, source, stamp(),
+                notes="Every geometry under every pull and both tissue laws (the columns are "
+                      "balloons.csv's; cervixmj/balloons.py).")
+    half = [r for r in rows if r["traction_kg"] == 0.5]
+    write_table("balloons_0.5kg", BALLOON_COLUMNS, half, source, stamp(),
+                notes="The 0.5 kg rows; all 48, with every column: docs/results/balloons.md.")
+    pulls = sorted({r["traction_kg"] for r in rows})
+    traction = []
+    for law in dict.fromkeys(r["tissue_law"] for r in rows):
+        for balloon in ("30 mL sphere", "30 mL sphere deformable"):
+            row = {"balloon": balloon, "tissue_law": law}
+            for r in rows:
+                if r["balloon"] == balloon and r["tissue_law"] == law:
+                    row[f"{r['traction_kg']:g} kg"] = r["expulsion_time_h"]
+            traction.append(row)
+    write_table("balloons_traction", [("balloon", "balloon"), ("tissue_law", "tissue law")]
+                + [(f"{kg:g} kg", f"expelled at [h], {kg:g} kg") for kg in pulls], traction, source, stamp())
+    write_table("clinic", [], half, "cervixmj balloons (its clinic.md)", stamp(),
+                notes="docs/clinic.md has the sources, quotations and what each measures.")
+
+
+def sobol(stamp: Callable[..., dict]) -> None:
+    out = RUNS / "sobol"
+    shutil.rmtree(out, ignore_errors=True)  # (a sweep resumes: old chunks would be reused)
+    cervixmj("sensitivity", "--config", SOBOL_CONFIG, "--out", str(out))
+    rows = read_rows(out / "indices.csv")
+    write_table("sobol", [("output", "output"), ("parameter", "parameter"), ("S1", "S1", ".3f"),
+                          ("S1_conf", "S1 95 % CI", ".3f"), ("ST", "ST", ".3f"),
+                          ("ST_conf", "ST 95 % CI", ".3f"), ("note", "note")],
+                rows, f"cervixmj sensitivity --config {SOBOL_CONFIG}", stamp("SALib"),
+                notes="Sobol' indices of the expulsion time over traction (2-8 N) and fill (20-35 mL) "
+                      f"in the paper's tissue ({SOBOL_CONFIG}).")
+
+
+def versus(against: str | None) -> str:
+    return f", {against} and this tree in turns" if against else ""
+
+
+def machine() -> str:
+    return f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start"
+
+
+def median(runs: list[dict], *keys: str) -> float | None:
+    values = []
+    for r in runs:
+        for k in keys:
+            r = r.get(k) if isinstance(r, dict) else None
+        if isinstance(r, int | float):
+            values.append(r)
+    return statistics.median(values) if values else None
+
+
+def speed_induction(stamp: Callable[..., dict], against: str | None, repeats: int, rounds: int) -> None:
+    got = bench_json("bench_induction.py", ["--repeats", str(repeats)], against, rounds)
+    ours = got["this tree"]
+    rows = []
+    for case in ours[0]:
+        row = {"case": case, "simulated_h": ours[-1][case]["end_time_h"], "end": ours[-1][case]["end_reason"],
+               "wall_ms": 1e3 * median(ours, case, "wall_s"),
+               "mj_steps_per_step": median(ours, case, "mj_steps_per_step")}
+        if case.startswith("quarter") and case.endswith("MuJoCo"):
+            ref = median(ours, case.replace("MuJoCo", "reference"), "wall_s")
+            row["vs_reference"] = row["wall_ms"] / 1e3 / ref
+        if against is not None and case in got[against][0]:
+            row["before_ms"] = 1e3 * median(got[against], case, "wall_s")
+            row["speedup"] = row["before_ms"] / row["wall_ms"]
+        rows.append(row)
+    cols = [("case", "case"), ("simulated_h", "simulated [h]", ".2f"), ("end", "end"),
+            ("wall_ms", "this tree [ms]", ".0f"), ("mj_steps_per_step", "mj_step calls per step", ".2f"),
+            ("vs_reference", "MuJoCo / scipy reference", ".2f")]
+    if against is not None:
+        cols += [("before_ms", f"{against} [ms]", ".0f"),
+                 ("speedup", f"speed-up ({against} / this tree)", ".2f")]
+    how = (f"medians of {rounds} rounds x {repeats} runs, {against} and this tree in turns"
+           if against else f"medians of {repeats} runs")
+    write_table("speed_induction", cols, rows,
+                f"benchmarks/bench_induction.py --repeats {repeats}{versus(against)}",
+                stamp(), notes=f"Simulation loop only, {how}; {machine()}.", raw=got)
+
+
+def speed_realtime(stamp: Callable[..., dict], repeats: int) -> None:
+    got = bench_json("bench_realtime.py", ["--repeats", str(repeats)], None, 1)["this tree"][0]
+    rows = [{"loop": name, **values} for name, values in got.items()]
+    write_table("speed_realtime", [("loop", "loop"), ("real_time_factor", "real-time factor", ".3g"),
+                                   ("p50_ms", "p50 [ms]", ".3f"), ("p99_ms", "p99 [ms]", ".3f"),
+                                   ("max_ms", "max [ms]", ".3f")], rows,
+                f"benchmarks/bench_realtime.py --repeats {repeats}", stamp(),
+                notes=f"The first 5 s of a 45 s accelerated induction at 1 kHz, medians of {repeats} runs; "
+                      f"the goal: real-time factor ≥ 10, p99 < 1 ms; {machine()}.")
+
+
+def speed_sweep(stamp: Callable[..., dict], against: str | None, repeats: int) -> None:
+    got = bench_json("bench_sweep.py", ["--repeats", str(repeats)], against, 1)
+    rows = [{"tree": tree, **runs[0]} for tree, runs in got.items()]
+    write_table("speed_sweep", [("tree", "tree"), ("loop_per_min", "plain loop [inductions/min]", ".0f"),
+                                ("batch_per_min", "batched, 64 [inductions/min]", ".0f"),
+                                ("ratio", "batched / loop", ".2f"),
+                                ("batch_cpu_per_wall", "batch CPU / wall", ".2f")], rows,
+                f"benchmarks/bench_sweep.py --repeats {repeats}{versus(against)}",
+                stamp(), notes=f"Full model, 30 mL balloon, 7 h max, traction over 4.5-5.3 N, medians of "
+                               f"{repeats}; {machine()}.")
+
+
+def speed_render(stamp: Callable[..., dict], repeats: int) -> None:
+    got = bench_json("bench_render.py", ["--repeats", str(repeats), "--sizes", "640x480",
+                                         "--workers", "1,2"], None, 1)["this tree"][0]
+    rows, one = [], None
+    same = "yes" if len({d for c in got.values() for d in c["digests"]}) == 1 else "no"
+    for case, c in got.items():
+        total = c["simulate_s"] + c["render_s"] + c["encode_s"]
+        one = total if one is None else one
+        rows.append({"case": case, "simulate_s": c["simulate_s"], "render_s": c["render_s"],
+                     "encode_s": c["encode_s"], "total_s": total, "vs_one": total / one,
+                     "identical": same})
+    write_table("speed_render", [("case", "case"), ("simulate_s", "simulate [s]", ".2f"),
+                                 ("render_s", "render [s]", ".1f"), ("encode_s", "encode [s]", ".1f"),
+                                 ("total_s", "total [s]", ".1f"), ("vs_one", "total / 1 process", ".2f"),
+                                 ("identical", "frames identical")], rows,
+                f"benchmarks/bench_render.py --repeats {repeats} --sizes 640x480 --workers 1,2",
+                stamp("mediapy", "imageio-ffmpeg", "PyOpenGL"),
+                notes=f"A 30 s, 30 fps video of the default full induction (900 frames, H.264, software "
+                      f"EGL), medians of {repeats}; {machine()}.")
+
+
+def versions(stamp: Callable[..., dict]) -> None:
+    rows = [{"package": "Python", "version": platform.python_version()}]
+    rows += [{"package": n, "version": importlib.metadata.version(n)} for n in NAMED]
+    write_table("versions", [("package", "package"), ("version", "version")], rows,
+                "importlib.metadata, in the venv of requirements.lock", stamp(),
+                notes="Every other package's version: requirements.lock (docs/dependencies.md).")
+
+
+# ---------------------------------------------------------------- main
+
+PARTS = ("versions", "paper", "balloons", "sobol", "speed_induction", "speed_realtime", "speed_sweep",
+         "speed_render")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--against", metavar="REV", help="also time REV in turns with this tree (speed tables)")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per benchmark case (medians)")
+    ap.add_argument("--rounds", type=int, default=2, help="with --against: rounds of turns")
+    ap.add_argument("--only", nargs="+", choices=PARTS, help="regenerate these parts only")
+    ap.add_argument("--render", action="store_true", help="only render .md and the blocks from the .json")
+    ap.add_argument("--unlocked", action="store_true", help="run even where the installed versions "
+                    "are not requirements.lock's")
+    args = ap.parse_args(argv)
+    if args.render:
+        render_all()
+        return 0
+    differ = check_lock()
+    if differ and not args.unlocked:
+        print("results: the installed versions are not requirements.lock's (make .venv/.installed, "
+              "or --unlocked): " + "; ".join(differ[:5]), file=sys.stderr)
+        return 2
+    commit, dirty = tree_state()
+    say(f"commit {commit[:9]}{' (dirty tree)' if dirty else ''}; parts: {', '.join(args.only or PARTS)}")
+
+    def stamp(*packages: str) -> dict[str, Any]:
+        return make_stamp(commit, dirty, packages)
+
+    jobs = {"versions": lambda: versions(stamp), "paper": lambda: paper(stamp),
+            "balloons": lambda: balloons(stamp), "sobol": lambda: sobol(stamp),
+            "speed_induction": lambda: speed_induction(stamp, args.against, args.repeats, args.rounds),
+            "speed_realtime": lambda: speed_realtime(stamp, args.repeats),
+            "speed_sweep": lambda: speed_sweep(stamp, args.against, args.repeats),
+            "speed_render": lambda: speed_render(stamp, args.repeats)}
+    tic = time.perf_counter()
+    for name in args.only or PARTS:
+        timed(name, jobs[name])
+    rewrite_documents()
+    say(f"all done in {(time.perf_counter() - tic) / 60:.1f} min")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,112 @@
+"""README.md quotes docs/results/ and nothing else: every generated block is its results file
+byte for byte, every results file is what its JSON renders to, and every table is stamped
+with the commit and the versions of requirements.lock (`make results`, benchmarks/results.py).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import results  # noqa: E402  (benchmarks/results.py)
+
+#: the tables the README must quote (its results, its speed section, the lock's versions)
+README_TABLES = {"versions", "reproduce", "accuracy", "balloons_0.5kg", "balloons_traction", "clinic",
+                 "sobol", "speed_induction", "speed_realtime", "speed_sweep", "speed_render"}
+
+
+def stale_blocks(text: str, results_dir: Path) -> list[str]:
+    """What is wrong with a document's blocks: a missing source, or a block not its source."""
+    wrong = []
+    for name, content in results.blocks(text):
+        source = results_dir / f"{name}.md"
+        if not source.exists():
+            wrong.append(f"{name}: no {source.name}")
+        elif content != source.read_text(encoding="utf-8"):
+            wrong.append(f"{name}: differs from {source.name} (run make results, or results.py --render)")
+    return wrong
+
+
+def unrendered(results_dir: Path) -> list[str]:
+    """The results files that are not what their JSON renders to (a number edited by hand)."""
+    wrong = []
+    for path in sorted(results_dir.glob("*.json")):
+        md = path.with_suffix(".md")
+        if not md.exists() or md.read_text(encoding="utf-8") != results.markdown(json.loads(path.read_text())):
+            wrong.append(md.name)
+    return wrong
+
+
+@pytest.mark.parametrize("document", [p.relative_to(ROOT).as_posix() for p in results.documents()])
+def test_every_generated_block_is_its_results_file(document):
+    text = (ROOT / document).read_text(encoding="utf-8")
+    assert text.count("<!-- results:") == len(results.blocks(text)) == text.count("<!-- /results -->"), \
+        f"{document}: an unclosed or malformed generated block"
+    assert stale_blocks(text, results.OUT) == []
+
+
+def test_the_readme_quotes_every_table_and_each_exists():
+    quoted = {name for name, _ in results.blocks((ROOT / "README.md").read_text(encoding="utf-8"))}
+    assert README_TABLES <= quoted, f"README.md lacks the blocks {sorted(README_TABLES - quoted)}"
+    for name in quoted:
+        assert (results.OUT / f"{name}.json").exists(), f"docs/results/{name}.json"
+
+
+def test_every_results_file_is_rendered_from_its_json():
+    assert sorted(results.OUT.glob("*.json")), "docs/results/ is empty: run make results"
+    assert unrendered(results.OUT) == []
+    assert {p.stem for p in results.OUT.glob("*.md")} == {p.stem for p in results.OUT.glob("*.json")}
+
+
+def test_every_table_is_stamped_with_the_commit_and_the_locks_versions():
+    pins = results.lock_pins()
+    for path in sorted(results.OUT.glob("*.json")):
+        stamp = json.loads(path.read_text())["stamp"]
+        assert re.fullmatch(r"[0-9a-f]{40}", stamp["commit"]), path.name
+        assert isinstance(stamp["dirty"], bool), path.name
+        versions = stamp["versions"]
+        assert {"python", "mujoco", "numpy", "scipy"} <= set(versions), path.name
+        for name, version in versions.items():
+            if name != "python":
+                assert pins[results.normalise(name)] == version, \
+                    f"{path.name} was measured with {name} {version}, the lock has {pins[results.normalise(name)]}"
+    listed = json.loads((results.OUT / "versions.json").read_text())["rows"]
+    for row in listed[1:]:
+        assert pins[results.normalise(row["package"])] == row["version"], row
+
+
+def test_a_number_edited_by_hand_is_caught(tmp_path):
+    """The checks can fail: one digit changed in a README block, or in a results file and its
+    block together, is found."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    name, content = next((n, c) for n, c in results.blocks(readme) if n == "balloons_0.5kg")
+    digit = re.search(r"\| (\d)\.\d", content)
+    edited = content[:digit.start(1)] + str((int(digit.group(1)) + 1) % 10) + content[digit.end(1):]
+    assert stale_blocks(readme.replace(content, edited), results.OUT) == [
+        f"{name}: differs from {name}.md (run make results, or results.py --render)"]
+    for path in results.OUT.iterdir():
+        (tmp_path / path.name).write_bytes(path.read_bytes())
+    (tmp_path / f"{name}.md").write_text(edited, encoding="utf-8")
+    assert stale_blocks(readme.replace(content, edited), tmp_path) == []
+    assert unrendered(tmp_path) == [f"{name}.md"]
+
+
+def test_update_blocks_writes_the_source_between_the_markers():
+    text = "a\n<!-- results:x -->\nold 1.23\n<!-- /results -->\nb\n<!-- results:y -->\n<!-- /results -->\n"
+    new = results.update_blocks(text, lambda name: f"| {name} | 4.56 |\n")
+    assert new == ("a\n<!-- results:x -->\n| x | 4.56 |\n<!-- /results -->\nb\n"
+                   "<!-- results:y -->\n| y | 4.56 |\n<!-- /results -->\n")
+    assert results.blocks(new) == [("x", "| x | 4.56 |\n"), ("y", "| y | 4.56 |\n")]
+
+
+def test_no_measurement_diary_outside_the_generated_blocks():
+    """Dated or re-measured figures belong in docs/results/, not in the README's prose."""
+    prose = results.BLOCK.sub("", (ROOT / "README.md").read_text(encoding="utf-8"))
+    assert re.findall(r"\b20\d\d-\d\d-\d\d\b", prose) == []
+    assert re.findall(r"(?i)re-measured|measured on this", prose) == []
