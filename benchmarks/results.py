@@ -117,15 +117,26 @@ def blocks(text: str) -> list[tuple[str, str]]:
     return [(m.group(1), m.group(2)) for m in BLOCK.finditer(text)]
 
 
-def update_blocks(text: str, read: Callable[[str], str]) -> str:
-    """The text with every block's content replaced by ``read(NAME)``."""
-    return BLOCK.sub(lambda m: f"<!-- results:{m.group(1)} -->\n{read(m.group(1))}<!-- /results -->", text)
+def update_blocks(text: str, read: Callable[[str], str | None]) -> str:
+    """The text with every block's content replaced by ``read(NAME)`` (kept where None)."""
+    def one(m: re.Match) -> str:
+        new = read(m.group(1))
+        return m.group(0) if new is None else f"<!-- results:{m.group(1)} -->\n{new}<!-- /results -->"
+
+    return BLOCK.sub(one, text)
 
 
 def rewrite_documents() -> None:
+    def read(name: str) -> str | None:
+        source = OUT / f"{name}.md"
+        if not source.exists():
+            say(f"no docs/results/{name}.md yet: its blocks are left as they are")
+            return None
+        return source.read_text(encoding="utf-8")
+
     for path in documents():
         text = path.read_text(encoding="utf-8")
-        new = update_blocks(text, lambda name: (OUT / f"{name}.md").read_text(encoding="utf-8"))
+        new = update_blocks(text, read)
         if new != text:
             path.write_text(new, encoding="utf-8")
             print(f"[results] updated the generated blocks of {path.relative_to(ROOT)}", flush=True)
@@ -247,10 +258,13 @@ def paper(stamp: Callable[..., dict]) -> None:
     out = RUNS / "reproduce"
     shutil.rmtree(out, ignore_errors=True)
     cervixmj("reproduce", "--out", str(out))
-    rows = read_rows(out / "comparison.csv")
+    rows = [dict(r, quantity=QUANTITY.get(r["quantity"], r["quantity"]))
+            for r in read_rows(out / "comparison.csv")
+            if (r["paper"], r["mujoco"], r["reference_ode"]) != (0.0, 0.0, 0.0)]  # a spring not in use
     write_table("reproduce", [("scenario", "scenario"), ("quantity", "quantity"), ("paper", "paper"),
                               ("mujoco", "MuJoCo"), ("reference_ode", "reference ODE")],
-                rows, "cervixmj reproduce", stamp())
+                rows, "cervixmj reproduce", stamp(),
+                notes="The paper's durations are its \"about 7 h\"; every row: comparison.csv.")
     worst = {"dilation": 0.0, "end": 0.0, "k": 0.0, "closure": 0.0}
     for scenario in ("pin", "slide", "both"):
         run, ref = out / scenario, out / f"{scenario}_reference"
@@ -272,7 +286,12 @@ def paper(stamp: Callable[..., dict]) -> None:
                 "cervixmj reproduce (its runs against their *_reference twins)", stamp())
 
 
-BALLOON_COLUMNS = [("balloon", "balloon"), ("tissue_law", "tissue law"), ("end_reason", "end"),
+#: the reproduce table's quantities, named as in the paper
+QUANTITY = {"final_dilation_cm": "final dilation [cm]", "final_effacement_cm": "final effacement [cm]",
+            "end_time_h": "duration [h]", "plateau_rate_cm_per_h": "plateau rate [cm/h]",
+            "max_k1_Nm_per_rad": "max K1 [N m/rad]", "max_k2_N_per_m": "max K2 [N/m]"}
+BALLOON_COLUMNS = [("balloon", "balloon"), ("radial_diameter_cm", "diameter [cm]", ".3g"),
+                   ("tissue_law", "tissue law"), ("end_reason", "end"),
                    ("expulsion_time_h", "expulsion [h]"),
                    ("dilation_at_expulsion_cm", "dilation at expulsion [cm]"),
                    ("time_to_3cm_h", "time to 3 cm [h]"),
@@ -364,7 +383,7 @@ def speed_induction(stamp: Callable[..., dict], against: str | None, repeats: in
     how = (f"medians of {rounds} rounds x {repeats} runs, {against} and this tree in turns"
            if against else f"medians of {repeats} runs")
     write_table("speed_induction", cols, rows,
-                f"benchmarks/bench_induction.py --repeats {repeats}{versus(against)}",
+                f"benchmarks/bench_induction.py --repeats {repeats}",
                 stamp(), notes=f"Simulation loop only, {how}; {machine()}.", raw=got)
 
 
@@ -386,9 +405,9 @@ def speed_sweep(stamp: Callable[..., dict], against: str | None, repeats: int) -
                                 ("batch_per_min", "batched, 64 [inductions/min]", ".0f"),
                                 ("ratio", "batched / loop", ".2f"),
                                 ("batch_cpu_per_wall", "batch CPU / wall", ".2f")], rows,
-                f"benchmarks/bench_sweep.py --repeats {repeats}{versus(against)}",
+                f"benchmarks/bench_sweep.py --repeats {repeats}",
                 stamp(), notes=f"Full model, 30 mL balloon, 7 h max, traction over 4.5-5.3 N, medians of "
-                               f"{repeats}; {machine()}.")
+                               f"{repeats}{versus(against)}; {machine()}.")
 
 
 def speed_render(stamp: Callable[..., dict], repeats: int) -> None:
