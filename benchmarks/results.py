@@ -178,7 +178,7 @@ def tree_state() -> tuple[str, bool]:
 
 
 def make_stamp(commit: str, dirty: bool, packages: Iterable[str] = ()) -> dict[str, Any]:
-    versions = {"python": platform.python_version()}
+    versions = {"Python": platform.python_version()}
     for name in (*CORE, *packages):
         versions[name] = importlib.metadata.version(name)
     return {"commit": commit, "dirty": dirty, "versions": versions}
@@ -290,7 +290,7 @@ def paper(stamp: Callable[..., dict]) -> None:
 QUANTITY = {"final_dilation_cm": "final dilation [cm]", "final_effacement_cm": "final effacement [cm]",
             "end_time_h": "duration [h]", "plateau_rate_cm_per_h": "plateau rate [cm/h]",
             "max_k1_Nm_per_rad": "max K1 [N m/rad]", "max_k2_N_per_m": "max K2 [N/m]"}
-BALLOON_COLUMNS = [("balloon", "balloon"), ("radial_diameter_cm", "diameter [cm]", ".3g"),
+BALLOON_COLUMNS = [("balloon", "balloon"), ("radial_diameter_cm", "diameter [cm]"),
                    ("tissue_law", "tissue law"), ("end_reason", "end"),
                    ("expulsion_time_h", "expulsion [h]"),
                    ("dilation_at_expulsion_cm", "dilation at expulsion [cm]"),
@@ -432,9 +432,8 @@ def speed_render(stamp: Callable[..., dict], repeats: int) -> None:
 
 
 def versions(stamp: Callable[..., dict]) -> None:
-    rows = [{"package": "Python", "version": platform.python_version()}]
-    rows += [{"package": n, "version": importlib.metadata.version(n)} for n in NAMED]
-    write_table("versions", [("package", "package"), ("version", "version")], rows,
+    row = {"Python": platform.python_version(), **{n: importlib.metadata.version(n) for n in NAMED}}
+    write_table("versions", [(n, n) for n in row], [row],
                 "importlib.metadata, in the venv of requirements.lock", stamp(),
                 notes="Every other package's version: requirements.lock (docs/dependencies.md).")
 

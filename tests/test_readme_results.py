@@ -38,7 +38,8 @@ def unrendered(results_dir: Path) -> list[str]:
     wrong = []
     for path in sorted(results_dir.glob("*.json")):
         md = path.with_suffix(".md")
-        if not md.exists() or md.read_text(encoding="utf-8") != results.markdown(json.loads(path.read_text())):
+        table = json.loads(path.read_text(encoding="utf-8"))
+        if not md.exists() or md.read_text(encoding="utf-8") != results.markdown(table):
             wrong.append(md.name)
     return wrong
 
@@ -71,14 +72,16 @@ def test_every_table_is_stamped_with_the_commit_and_the_locks_versions():
         assert re.fullmatch(r"[0-9a-f]{40}", stamp["commit"]), path.name
         assert isinstance(stamp["dirty"], bool), path.name
         versions = stamp["versions"]
-        assert {"python", "mujoco", "numpy", "scipy"} <= set(versions), path.name
+        assert {"Python", "mujoco", "numpy", "scipy"} <= set(versions), path.name
         for name, version in versions.items():
-            if name != "python":
-                assert pins[results.normalise(name)] == version, \
-                    f"{path.name} was measured with {name} {version}, the lock has {pins[results.normalise(name)]}"
-    listed = json.loads((results.OUT / "versions.json").read_text())["rows"]
-    for row in listed[1:]:
-        assert pins[results.normalise(row["package"])] == row["version"], row
+            if name != "Python":
+                pin = pins[results.normalise(name)]
+                assert pin == version, f"{path.name} was measured with {name} {version}, the lock has {pin}"
+    (listed,) = json.loads((results.OUT / "versions.json").read_text())["rows"]
+    assert {"Python", "mujoco", "numpy", "scipy"} <= set(listed)
+    for name, version in listed.items():
+        if name != "Python":
+            assert pins[results.normalise(name)] == version, f"versions.md: {name} {version}"
 
 
 def test_a_number_edited_by_hand_is_caught(tmp_path):
