@@ -52,6 +52,7 @@ NAMED = ("mujoco", "numpy", "scipy", "SALib", "pyarrow", "dask", "matplotlib", "
 BLOCK = re.compile(r"<!-- results:([\w.-]+) -->\n(.*?)<!-- /results -->", re.S)
 #: outputs of make results that do not make the tree dirty
 OUTPUTS = ("docs/results", *DOCUMENTS)
+THIS_TREE = "this tree"  # (benchmarks/turns.py's name for it)
 
 
 # ---------------------------------------------------------------- tables: JSON -> Markdown
@@ -210,24 +211,37 @@ def cervixmj(*args: str) -> None:
     subprocess.run(cmd, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
 
 
-def bench_json(script: str, args: list[str], against: str | None, rounds: int) -> dict[str, list[dict]]:
-    """{tree: [JSON of each round]} of ``benchmarks/SCRIPT --json ARGS``: this tree alone, or
-    REV and this tree in turns (benchmarks/turns.py), one round at a time."""
+def bench_runs(script: str, args: list[str], against: str | None, repeats: int) -> dict[str, list[dict]]:
+    """{tree: [the JSON of each run]} of ``benchmarks/SCRIPT --json --repeats 1 ARGS``, run
+    ``repeats`` times: this tree alone, or REV and this tree in turns (benchmarks/turns.py)."""
     path = str(ROOT / "benchmarks" / script)
-    if against is None:
-        say(f"$ {script} {' '.join(args)}")
-        proc = subprocess.run([sys.executable, path, "--json", *args], cwd=ROOT, check=True,
-                              stdout=subprocess.PIPE, text=True)
-        return {"this tree": [json.loads(proc.stdout.strip().splitlines()[-1])]}
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from turns import in_turns
-
+    argv = ["--json", "--repeats", "1", *args]
     got: dict[str, list[dict]] = {}
-    for k in range(rounds):
-        say(f"$ {script} {' '.join(args)}: {against} and this tree in turns, round {k + 1} of {rounds}")
-        for tree, runs in in_turns(against, path, lambda ours: ["--json", *args], 1).items():
+    for k in range(repeats):
+        say(f"{' '.join([script, *args])}: run {k + 1} of {repeats}{versus(against)}")
+        if against is None:
+            proc = subprocess.run([sys.executable, path, *argv], cwd=ROOT, check=True,
+                                  stdout=subprocess.PIPE, text=True)
+            got.setdefault(THIS_TREE, []).append(json.loads(proc.stdout.strip().splitlines()[-1]))
+            continue
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from turns import in_turns
+
+        for tree, runs in in_turns(against, path, lambda ours: argv, 1).items():
             got.setdefault(tree, []).extend(runs)
     return got
+
+
+def median(runs: list[dict], *keys: str) -> float | None:
+    """The median of ``run[key1][key2]...`` over the runs that have a number there."""
+    values = []
+    for run in runs:
+        value: Any = run
+        for k in keys:
+            value = value.get(k) if isinstance(value, dict) else None
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            values.append(value)
+    return statistics.median(values) if values else None
 
 
 def timed(name: str, fn: Callable[[], None]) -> None:
@@ -345,31 +359,23 @@ def versus(against: str | None) -> str:
     return f", {against} and this tree in turns" if against else ""
 
 
-def machine() -> str:
-    return f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start"
+def machine(load: float) -> str:
+    """The machine as the notes name it, with the load average when the benchmark started."""
+    return f"{os.cpu_count()} cores, load average {load:.2f} at the start"
 
 
-def median(runs: list[dict], *keys: str) -> float | None:
-    values = []
-    for r in runs:
-        for k in keys:
-            r = r.get(k) if isinstance(r, dict) else None
-        if isinstance(r, int | float):
-            values.append(r)
-    return statistics.median(values) if values else None
-
-
-def speed_induction(stamp: Callable[..., dict], against: str | None, repeats: int, rounds: int) -> None:
-    got = bench_json("bench_induction.py", ["--repeats", str(repeats)], against, rounds)
-    ours = got["this tree"]
+def speed_induction(stamp: Callable[..., dict], against: str | None, repeats: int) -> None:
+    load = os.getloadavg()[0]
+    got = bench_runs("bench_induction.py", [], against, repeats)
+    ours = got[THIS_TREE]
     rows = []
     for case in ours[0]:
         row = {"case": case, "simulated_h": ours[-1][case]["end_time_h"], "end": ours[-1][case]["end_reason"],
                "wall_ms": 1e3 * median(ours, case, "wall_s"),
                "mj_steps_per_step": median(ours, case, "mj_steps_per_step")}
         if case.startswith("quarter") and case.endswith("MuJoCo"):
-            ref = median(ours, case.replace("MuJoCo", "reference"), "wall_s")
-            row["vs_reference"] = row["wall_ms"] / 1e3 / ref
+            reference = median(ours, case.replace("MuJoCo", "reference"), "wall_s")
+            row["vs_reference"] = row["wall_ms"] / 1e3 / reference
         if against is not None and case in got[against][0]:
             row["before_ms"] = 1e3 * median(got[against], case, "wall_s")
             row["speedup"] = row["before_ms"] / row["wall_ms"]
@@ -380,55 +386,57 @@ def speed_induction(stamp: Callable[..., dict], against: str | None, repeats: in
     if against is not None:
         cols += [("before_ms", f"{against} [ms]", ".0f"),
                  ("speedup", f"speed-up ({against} / this tree)", ".2f")]
-    how = (f"medians of {rounds} rounds x {repeats} runs, {against} and this tree in turns"
-           if against else f"medians of {repeats} runs")
-    write_table("speed_induction", cols, rows,
-                f"benchmarks/bench_induction.py --repeats {repeats}",
-                stamp(), notes=f"Simulation loop only, {how}; {machine()}.", raw=got)
+    write_table("speed_induction", cols, rows, "benchmarks/bench_induction.py", stamp(),
+                notes=f"Simulation loop only, medians of {repeats} runs{versus(against)}; {machine(load)}.",
+                runs=got)
 
 
 def speed_realtime(stamp: Callable[..., dict], repeats: int) -> None:
-    got = bench_json("bench_realtime.py", ["--repeats", str(repeats)], None, 1)["this tree"][0]
-    rows = [{"loop": name, **values} for name, values in got.items()]
+    load = os.getloadavg()[0]
+    runs = bench_runs("bench_realtime.py", [], None, repeats)[THIS_TREE]
+    keys = ("real_time_factor", "p50_ms", "p99_ms", "max_ms")
+    rows = [{"loop": name, **{k: median(runs, name, k) for k in keys}} for name in runs[0]]
     write_table("speed_realtime", [("loop", "loop"), ("real_time_factor", "real-time factor", ".3g"),
                                    ("p50_ms", "p50 [ms]", ".3f"), ("p99_ms", "p99 [ms]", ".3f"),
                                    ("max_ms", "max [ms]", ".3f")], rows,
-                f"benchmarks/bench_realtime.py --repeats {repeats}", stamp(),
+                "benchmarks/bench_realtime.py", stamp(),
                 notes=f"The first 5 s of a 45 s accelerated induction at 1 kHz, medians of {repeats} runs; "
-                      f"the goal: real-time factor ≥ 10, p99 < 1 ms; {machine()}.")
+                      f"the goal: real-time factor ≥ 10, p99 < 1 ms; {machine(load)}.", runs=runs)
 
 
 def speed_sweep(stamp: Callable[..., dict], against: str | None, repeats: int) -> None:
-    got = bench_json("bench_sweep.py", ["--repeats", str(repeats)], against, 1)
-    rows = [{"tree": tree, **runs[0]} for tree, runs in got.items()]
+    load = os.getloadavg()[0]
+    got = bench_runs("bench_sweep.py", [], against, repeats)
+    keys = ("loop_per_min", "batch_per_min", "ratio", "batch_cpu_per_wall")
+    rows = [{"tree": tree, **{k: median(runs, k) for k in keys}} for tree, runs in got.items()]
     write_table("speed_sweep", [("tree", "tree"), ("loop_per_min", "plain loop [inductions/min]", ".0f"),
                                 ("batch_per_min", "batched, 64 [inductions/min]", ".0f"),
                                 ("ratio", "batched / loop", ".2f"),
                                 ("batch_cpu_per_wall", "batch CPU / wall", ".2f")], rows,
-                f"benchmarks/bench_sweep.py --repeats {repeats}",
-                stamp(), notes=f"Full model, 30 mL balloon, 7 h max, traction over 4.5-5.3 N, medians of "
-                               f"{repeats}{versus(against)}; {machine()}.")
+                "benchmarks/bench_sweep.py", stamp(),
+                notes=f"Full model, 30 mL balloon, 7 h max, traction over 4.5-5.3 N, medians of "
+                      f"{repeats} runs{versus(against)}; {machine(load)}.", runs=got)
 
 
 def speed_render(stamp: Callable[..., dict], repeats: int) -> None:
-    got = bench_json("bench_render.py", ["--repeats", str(repeats), "--sizes", "640x480",
-                                         "--workers", "1,2"], None, 1)["this tree"][0]
-    rows, one = [], None
-    same = "yes" if len({d for c in got.values() for d in c["digests"]}) == 1 else "no"
-    for case, c in got.items():
-        total = c["simulate_s"] + c["render_s"] + c["encode_s"]
-        one = total if one is None else one
-        rows.append({"case": case, "simulate_s": c["simulate_s"], "render_s": c["render_s"],
-                     "encode_s": c["encode_s"], "total_s": total, "vs_one": total / one,
-                     "identical": same})
+    load = os.getloadavg()[0]
+    runs = bench_runs("bench_render.py", ["--sizes", "640x480", "--workers", "1,2"], None, repeats)[THIS_TREE]
+    same = "yes" if len({d for run in runs for c in run.values() for d in c["digests"]}) == 1 else "no"
+    rows = []
+    for case in runs[0]:
+        stages = {k: median(runs, case, k) for k in ("simulate_s", "render_s", "encode_s")}
+        total = median([{"t": sum(run[case][k] for k in stages)} for run in runs], "t")
+        rows.append({"case": case, **stages, "total_s": total,
+                     "vs_one": total / rows[0]["total_s"] if rows else 1.0, "identical": same})
     write_table("speed_render", [("case", "case"), ("simulate_s", "simulate [s]", ".2f"),
                                  ("render_s", "render [s]", ".1f"), ("encode_s", "encode [s]", ".1f"),
                                  ("total_s", "total [s]", ".1f"), ("vs_one", "total / 1 process", ".2f"),
                                  ("identical", "frames identical")], rows,
-                f"benchmarks/bench_render.py --repeats {repeats} --sizes 640x480 --workers 1,2",
+                "benchmarks/bench_render.py --sizes 640x480 --workers 1,2",
                 stamp("mediapy", "imageio-ffmpeg", "PyOpenGL"),
                 notes=f"A 30 s, 30 fps video of the default full induction (900 frames, H.264, software "
-                      f"EGL), medians of {repeats}; {machine()}.")
+                      f"EGL), medians of {repeats} runs; frames identical: in every run and process "
+                      f"count; {machine(load)}.", runs=runs)
 
 
 def versions(stamp: Callable[..., dict]) -> None:
@@ -447,8 +455,7 @@ PARTS = ("versions", "paper", "balloons", "sobol", "speed_induction", "speed_rea
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--against", metavar="REV", help="also time REV in turns with this tree (speed tables)")
-    ap.add_argument("--repeats", type=int, default=3, help="runs per benchmark case (medians)")
-    ap.add_argument("--rounds", type=int, default=2, help="with --against: rounds of turns")
+    ap.add_argument("--repeats", type=int, default=3, help="runs of each benchmark (medians)")
     ap.add_argument("--only", nargs="+", choices=PARTS, help="regenerate these parts only")
     ap.add_argument("--render", action="store_true", help="only render .md and the blocks from the .json")
     ap.add_argument("--unlocked", action="store_true", help="run even where the installed versions "
@@ -470,7 +477,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     jobs = {"versions": lambda: versions(stamp), "paper": lambda: paper(stamp),
             "balloons": lambda: balloons(stamp), "sobol": lambda: sobol(stamp),
-            "speed_induction": lambda: speed_induction(stamp, args.against, args.repeats, args.rounds),
+            "speed_induction": lambda: speed_induction(stamp, args.against, args.repeats),
             "speed_realtime": lambda: speed_realtime(stamp, args.repeats),
             "speed_sweep": lambda: speed_sweep(stamp, args.against, args.repeats),
             "speed_render": lambda: speed_render(stamp, args.repeats)}
