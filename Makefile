@@ -60,7 +60,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_induction.py
 
 # Every table that README.md quotes, into docs/results/ and README's generated blocks
-# (10-20 minutes; run it on an otherwise idle machine).
+# (18 minutes on the 2-core machine with AGAINST=a398ab1; run it on an otherwise idle machine).
 results: $(STAMP)
 	$(BIN)/python benchmarks/results.py $(if $(AGAINST),--against $(AGAINST))
 
