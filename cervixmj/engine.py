@@ -16,8 +16,8 @@ holds them bit-identical).
 (the loop raises it for a step a device cannot take whole, docs/numerics.md); ``step`` then
 takes them all, from the saved state, in one call (``mj_step``'s ``nstep``; the batch's
 threads take each induction's at once), with the law's passive properties of the step;
-``step(ids, one_substep=True)`` takes one (the replay of an event's step, substep by
-substep). ``mark`` keeps the state a step that may be split started from, ``rewind`` goes
+``step(ids, substeps=k)`` takes k of them (the replay of an event's step, to find the
+substep it happened in). ``mark`` keeps the state a step that may be split started from, ``rewind`` goes
 back to it. With 1, the default, a step is one ``mj_step`` at the model's own timestep.
 """
 
@@ -48,6 +48,16 @@ class Springs:
     @classmethod
     def of(cls, model: mujoco.MjModel, joints: np.ndarray) -> Springs:
         return cls(joints, model.jnt_dofadr[joints], model.jnt_qposadr[joints])
+
+    def view(self, array: np.ndarray) -> np.ndarray:
+        """``array[dofs]`` as a view where the arms' dofs are evenly spaced pairs (a write
+        through it is one slice assignment), else None."""
+        d = self.dofs
+        stride = int(d[1, 0] - d[0, 0]) if len(d) > 1 else 2
+        if not ((d[:, 1] - d[:, 0] == 1).all() and (np.diff(d[:, 0]) == stride).all() and stride >= 2):
+            return None
+        start = int(d[0, 0])
+        return array[start:start + stride * len(d)].reshape(len(d), stride)[:, :2]
 
 
 class _Passives:
@@ -110,7 +120,7 @@ class Single:
         self._applied[:] = self._bias
         self._clean = True
 
-    def step(self, ids: np.ndarray, one_substep: bool = False) -> None:
+    def step(self, ids: np.ndarray, substeps: int | None = None) -> None:
         if not self._clean:
             mujoco.mj_setState(self.model, self.data, self._saved, _STATE)
             self._applied[:] = self._bias
@@ -120,7 +130,7 @@ class Single:
             mujoco.mj_step(self.model, self.data)
         else:
             self.model.opt.timestep = self.timestep / m
-            mujoco.mj_step(self.model, self.data, nstep=1 if one_substep else m)
+            mujoco.mj_step(self.model, self.data, nstep=m if substeps is None else substeps)
             self.model.opt.timestep = self.timestep
         self.steps[0] += 1
 
@@ -151,6 +161,7 @@ class Batched:
         self._saved = self.batch.state.copy()
         self._models = list(models)
         self._passives = [_Passives(m) for m in models]
+        self._views: list | None = None  # each model's damping of the sprung joints, as views
         self._qfrc = self.batch.bind("qfrc_applied")
         self._bias = np.zeros((self.nsim, models[0].nv))  # the law's, applied in every step
         self.timestep = np.array([m.opt.timestep for m in models])
@@ -168,7 +179,7 @@ class Batched:
         self._saved[ids] = self._start[ids]
         self.batch.state[ids] = self._saved[ids]
 
-    def step(self, ids: np.ndarray, one_substep: bool = False) -> None:
+    def step(self, ids: np.ndarray, substeps: int | None = None) -> None:
         state = self.batch.state
         state[ids] = self._saved[ids]
         self._qfrc[ids] = self._bias[ids]
@@ -179,7 +190,7 @@ class Batched:
         for m in (np.unique(self.substeps[split]) if split.any() else ()):
             group = ids & (self.substeps == m)
             self._split_timestep(group, int(m))
-            self.batch.step(group, nstep=1 if one_substep else int(m))
+            self.batch.step(group, nstep=int(m) if substeps is None else substeps)
             self._split_timestep(group, 1)
         self.steps[ids] += 1
 
@@ -194,11 +205,18 @@ class Batched:
         if first is not None and passive.stiffness is None and passive.springref is None \
                 and not first.set_before - {"damping"} and passive.damping is not None:
             # the rate-feedback law's case, one write a model: its damping on the joints' own
-            dofs, damping = springs.dofs, passive.damping
+            if self._views is None:
+                self._views = [(springs.view(p.damping), springs.view(p.own_damping)) for p in self._passives]
+                for p in self._passives:
+                    p.set_before.add("damping")
+            dofs, damping, views = springs.dofs, passive.damping, self._views
             for i in rows:
-                own = self._passives[i]
-                own.damping[dofs] = own.own_damping[dofs] + damping[i]
-                own.set_before.add("damping")
+                live, base = views[i]
+                if live is None:
+                    own = self._passives[i]
+                    own.damping[dofs] = own.own_damping[dofs] + damping[i]
+                else:
+                    np.add(base, damping[i], out=live)
         else:
             for i in rows:
                 self._passives[i].set(springs, passive, i)

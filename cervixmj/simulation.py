@@ -244,18 +244,35 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
 
     def shorten(i: int, event: str, t: np.ndarray, desired: np.ndarray, k: np.ndarray) -> None:
         """End induction i's split step at the substep in which ``event`` happened, so that
-        its last row is the state then (not the arms' recoil in the rest of the step)."""
+        its last row is the state then (not the arms' recoil in the rest of the step). The
+        step is taken again from its start in chunks of about sqrt(substeps) until the
+        event, then a substep at a time through the chunk it happened in: some 2 sqrt(n)
+        calls where a substep at a time took n (1024 at the finest split)."""
         m = int(engine.substeps[i])
+        chunk = max(1, math.isqrt(m))
         states, only = [], np.arange(nsim) == i
         engine.set_passive(springs, Passive.unstack(step_passive), only)
         engine.rewind(only)
-        for _ in range(m):  # again from the step's start, a substep at a time
-            engine.step(only, one_substep=True)
-            engine.save(only)
+
+        def advance(substeps: int) -> bool:
+            engine.step(only, substeps=substeps)
             states.append(binding.state(engine.qpos[i:i + 1], engine.sensordata[i:i + 1])[0])
-            if binding.check(states[-1], float(t[i]), params[i]) == event:
+            return binding.check(states[-1], float(t[i]), params[i]) == event
+
+        j = 0
+        while True:  # the chunk in which the event happens (at the latest, the last one)
+            n_sub = min(chunk, m - j)
+            engine.save(only)
+            if advance(n_sub) or j + n_sub >= m:
                 break
-        j = len(states)
+            j += n_sub
+        states.pop()  # then again from the chunk's start, a substep at a time
+        for q in range(n_sub):
+            if q:
+                engine.save(only)
+            j += 1
+            if advance(1):
+                break
         rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h
         ended = t.copy()
         ended[i] = t[i] - h[i] + j * h[i] / m
@@ -319,6 +336,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         # MuJoCo restarts a run that blew up, and warns when it does: then look at the clocks.
         reset = np.abs(engine.clock() - t) > 1e-6 * h if len(messages) != warned_so_far else no_reset
         warned_so_far = len(messages)
+        asks = binding.may_end(rows[:, n, b_dev]).tolist() if has_state else [True] * nsim
         for i in live.copy():
             if failed[i]:
                 stop(i, RuntimeError(f"controller did not converge at t = {t[i]:.0f} s (timestep_s = "
@@ -327,6 +345,9 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
                 warned = f" (MuJoCo: {one_line(messages[-1], 300)})" if messages and nsim == 1 else ""
                 stop(i, RuntimeError(f"simulation diverged at t = {t[i]:.0f} s: MuJoCo reset the "
                                      f"state{warned}; {likely_cause(params[i])}"))
+            elif not asks[i] and opening[i] < stop_p1[i]:  # (NaN compares False: asked below)
+                if n >= n_max[i]:
+                    stop(i)
             else:
                 state = _end_state(opening[i], rows[i, n, b_dev], binding, float(t[i]), params[i],
                                    stop_p1[i])

@@ -56,6 +56,11 @@ class Binding:
         """After a step: an end event's name (e.g. "expelled"), a failure, or None."""
         return None
 
+    def may_end(self, states: np.ndarray) -> np.ndarray:
+        """Per induction (rows of states): False where :meth:`check` is sure to say None, so
+        that a batch asks it only of the others (default: ask every one)."""
+        return np.ones(states.shape[0], dtype=bool)
+
     def event_time(self, t_s: np.ndarray, state: np.ndarray, p: Params) -> float:
         """When, within the last step, the end event of :meth:`check` happened."""
         return float(t_s[-1])

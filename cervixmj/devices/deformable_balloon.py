@@ -347,6 +347,9 @@ class _DeformableBinding(BalloonBinding):
         last[self.w + 2] = states[np.argmax(np.abs(states[:, self.w + 2])), self.w + 2]
         return last
 
+    def may_end(self, states: np.ndarray) -> np.ndarray:
+        return super().may_end(states) | ~(np.abs(states[:, self.w + 2]) <= MAX_VOLUME_ERROR)
+
     def failure(self, state: np.ndarray, t_s: float, p: Params) -> RuntimeError | None:
         error = state[self.w + 2]
         return super().failure(state, t_s, p) or (RuntimeError(

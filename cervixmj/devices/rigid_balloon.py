@@ -138,6 +138,10 @@ class BalloonBinding(Binding):
         return self.failure(state, t_s, p) or ("expelled" if state[2] < -p.cervix_length_cm / 100.0
                                                else None)
 
+    def may_end(self, states: np.ndarray) -> np.ndarray:
+        # expelled means below the external os, so below the internal one (z = 0) first
+        return (states[:, 2] < 0.0) | (states[:, 4] > TUNNEL_DEPTH_M)
+
     def verify(self, p: Params, columns: dict[str, np.ndarray], summary: dict[str, Any]
                ) -> RuntimeError | None:
         """A rigid balloon cannot leave through a lumen narrower than its smallest width, less
