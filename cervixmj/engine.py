@@ -60,6 +60,9 @@ class Springs:
         return array[start:start + stride * len(d)].reshape(len(d), stride)[:, :2]
 
 
+_DAMPING = frozenset({"damping"})
+
+
 class _Passives:
     """One model's arrays a law sets (views, looked up once), and the joints' own damping."""
 
@@ -67,7 +70,7 @@ class _Passives:
         self.stiffness, self.damping, self.spring = model.jnt_stiffness, model.dof_damping, model.qpos_spring
         self.own_damping = model.dof_damping.copy()
         self.own_spring = model.qpos_spring.copy()
-        self.set_before: set[str] = set()  # fields set to a law's values, not yet zeroed
+        self.set_before: frozenset[str] = frozenset()  # fields set to a law's values, not yet zeroed
 
     def set(self, s: Springs, passive: Passive, i: int) -> None:
         """Induction i's row of ``passive``; a field left None is zero (the sprung joints'
@@ -82,7 +85,7 @@ class _Passives:
                 self.damping[s.dofs] = self.own_damping[s.dofs] + (0.0 if value is None else value[i])
             else:
                 self.spring[s.qpos] = self.own_spring[s.qpos] if value is None else value[i]
-            (self.set_before.add if value is not None else self.set_before.discard)(name)
+            self.set_before = (self.set_before | {name}) if value is not None else (self.set_before - {name})
 
 
 class Single:
@@ -97,6 +100,7 @@ class Single:
         self.ctrl, self.sensordata = self.data.ctrl[None, :], self.data.sensordata[None, :]
         self._saved = np.empty(mujoco.mj_stateSize(self.model, _STATE))
         self._passives = _Passives(self.model)
+        self._views: tuple | None = None  # see set_passive
         self._bias = np.zeros(self.model.nv)  # the law's, applied in every step
         self._applied = self.data.qfrc_applied
         self.timestep = self.model.opt.timestep
@@ -135,9 +139,22 @@ class Single:
         self.steps[0] += 1
 
     def set_passive(self, springs: Springs, passive: Passive, ids: np.ndarray) -> None:
-        self._passives.set(springs, passive, 0)
-        bias = 0.0 if passive.bias is None else passive.bias[0]
-        self._bias[springs.dofs] = self._applied[springs.dofs] = bias
+        own = self._passives
+        if self._views is None:  # the sprung joints' damping and bias, as views (or None)
+            self._views = (springs.view(own.damping), springs.view(own.own_damping),
+                           springs.view(self._bias), springs.view(self._applied))
+        live, base, bias, applied = self._views
+        if (live is not None and passive.stiffness is None and passive.springref is None
+                and passive.damping is not None and own.set_before <= _DAMPING):
+            np.add(base, passive.damping[0], out=live)  # the rate-feedback law's case: one write
+            own.set_before = _DAMPING
+        else:
+            own.set(springs, passive, 0)
+        value = 0.0 if passive.bias is None else passive.bias[0]
+        if bias is None:
+            self._bias[springs.dofs] = self._applied[springs.dofs] = value
+        else:
+            bias[...] = applied[...] = value
 
     def clock(self) -> np.ndarray:
         """Simulated time of each induction (MuJoCo sets it back to 0 when it resets a run)."""
@@ -203,12 +220,13 @@ class Batched:
         rows = np.nonzero(ids)[0].tolist()
         first = self._passives[rows[0]] if rows else None
         if first is not None and passive.stiffness is None and passive.springref is None \
-                and not first.set_before - {"damping"} and passive.damping is not None:
+                and passive.damping is not None and all(self._passives[i].set_before <= _DAMPING
+                                                        for i in rows):
             # the rate-feedback law's case, one write a model: its damping on the joints' own
             if self._views is None:
                 self._views = [(springs.view(p.damping), springs.view(p.own_damping)) for p in self._passives]
                 for p in self._passives:
-                    p.set_before.add("damping")
+                    p.set_before = p.set_before | _DAMPING
             dofs, damping, views = springs.dofs, passive.damping, self._views
             for i in rows:
                 live, base = views[i]

@@ -336,7 +336,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         # MuJoCo restarts a run that blew up, and warns when it does: then look at the clocks.
         reset = np.abs(engine.clock() - t) > 1e-6 * h if len(messages) != warned_so_far else no_reset
         warned_so_far = len(messages)
-        asks = binding.may_end(rows[:, n, b_dev]).tolist() if has_state else [True] * nsim
+        asks = binding.may_end(rows[:, n, b_dev]).tolist()
         for i in live.copy():
             if failed[i]:
                 stop(i, RuntimeError(f"controller did not converge at t = {t[i]:.0f} s (timestep_s = "
@@ -382,7 +382,7 @@ def law_step(engine, law: laws.LawRun, springs: Springs, observe: Callable[[], O
     engine.set_passive(springs, passive, sel)
     engine.step(sel)
     k, redo = law.settle(observe(), sel)
-    if not redo.any():  # the common case
+    if not np.count_nonzero(redo):  # the common case
         return k, redo, passive
     k, todo = k.copy(), sel & redo
     stacked = passive.stacked()

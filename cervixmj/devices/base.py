@@ -58,8 +58,9 @@ class Binding:
 
     def may_end(self, states: np.ndarray) -> np.ndarray:
         """Per induction (rows of states): False where :meth:`check` is sure to say None, so
-        that a batch asks it only of the others (default: ask every one)."""
-        return np.ones(states.shape[0], dtype=bool)
+        that a batch asks it only of the others (default: every one, unless the binding
+        has no check of its own)."""
+        return np.full(states.shape[0], type(self).check is not Binding.check)
 
     def event_time(self, t_s: np.ndarray, state: np.ndarray, p: Params) -> float:
         """When, within the last step, the end event of :meth:`check` happened."""
