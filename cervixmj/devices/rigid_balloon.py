@@ -104,12 +104,12 @@ class BalloonBinding(Binding):
         """Balloon centre (m) after the step; total normal contact force (N) and deepest
         penetration (m) of the contacts the step was solved with."""
         n = qpos.shape[0]
-        slots = sensordata[:, self.contacts].reshape(n, -1, 5)  # found, force(3), dist
-        found = slots[..., 0] > 0
+        # found, force(3), dist per slot; MuJoCo zeroes the slots it found no contact for
+        slots = sensordata[:, self.contacts].reshape(n, -1, 5)
         out = np.empty((n, 5 + len(self.per_arm)))
         out[:, :3] = qpos[:, self.qpos:self.qpos + 3]
-        out[:, 3] = np.add.reduce(np.where(found, slots[..., 1], 0.0), axis=-1)
-        out[:, 4] = np.maximum(np.maximum.reduce(np.where(found, -slots[..., 4], 0.0), axis=-1), 0.0)
+        out[:, 3] = np.add.reduce(slots[..., 1], axis=-1)
+        out[:, 4] = np.maximum(np.maximum.reduce(0.0 - slots[..., 4], axis=-1), 0.0)
         arm_force = sensordata[:, self.per_arm]  # (inductions, arms, 3)
         out[:, 5:] = np.sqrt(np.add.reduce(arm_force * arm_force, axis=-1))  # (as np.linalg.norm)
         return out
