@@ -6,14 +6,13 @@ rate, written as motor_commands.csv (with a commented header) and motor_commands
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 from pathlib import Path
 
 import numpy as np
 
 from cervixmj import variants
-from cervixmj.outputs import atomic_write
+from cervixmj.outputs import atomic_write, csv_text
 from cervixmj.phantom.controller import Motor, motors
 from cervixmj.trajectory import Trajectory
 
@@ -101,11 +100,8 @@ def write(stream: dict[str, np.ndarray], lines: list[str], folder: Path) -> list
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    body = io.StringIO()
-    np.savetxt(body, np.column_stack(list(stream.values())), fmt="%.12g", delimiter=",")
-    text = "".join(f"# {line}\n" for line in lines) + ",".join(stream) + "\n" + body.getvalue()
     csv_path, parquet_path = folder / "motor_commands.csv", folder / "motor_commands.parquet"
-    atomic_write(csv_path, text)
+    atomic_write(csv_path, csv_text(stream, lines))
     table = pa.table(stream).replace_schema_metadata({"cervixmj": json.dumps({"header": lines})})
     pq.write_table(table, parquet_path)
     return [csv_path, parquet_path]
