@@ -1,8 +1,9 @@
 """cervixmj: the Smith 2013 cervix model under a balloon dilator, on MuJoCo.
 
-Library entry points: :func:`simulate` (MuJoCo), :func:`reference_solve` (the reduced ODE
-that judges it), :class:`Params`, :func:`load_params` and :func:`load_run` (a saved run
-back as the Trajectory that wrote it). Extension points: cervixmj.variants (models),
+Library entry points: :class:`Induction` (a parameter set, its scenario and its model),
+:func:`simulate` (one induction on MuJoCo), :func:`reference_solve` (the reduced ODE that
+judges it), :class:`Params`, :func:`load_params` and :func:`load_run` (a saved run back as
+the Trajectory that wrote it). Extension points: cervixmj.variants (models),
 cervixmj.devices, cervixmj.laws, each a registry (cervixmj/registry.py) that other packages
 join through entry points (docs/architecture.md).
 """
@@ -16,12 +17,14 @@ import sys
 if sys.platform.startswith("linux"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
+from cervixmj.induction import Induction  # noqa: E402
 from cervixmj.outputs import load_run  # noqa: E402
 from cervixmj.params import ParameterError, Params  # noqa: E402
 from cervixmj.params import load as load_params  # noqa: E402
 from cervixmj.simulation import simulate  # noqa: E402
 
-__all__ = ["ParameterError", "Params", "load_params", "load_run", "reference_solve", "simulate"]
+__all__ = ["Induction", "ParameterError", "Params", "load_params", "load_run", "reference_solve",
+           "simulate"]
 __version__ = "0.1.0"
 
 

@@ -19,7 +19,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from cervixmj import clinic, devices, figures, laws, variants
+from cervixmj import clinic, devices, figures, laws
+from cervixmj.induction import Induction
 from cervixmj.outputs import atomic_write, write_run, write_table
 from cervixmj.parameter import one_line
 from cervixmj.params import ParameterError, Params
@@ -100,25 +101,29 @@ def _number(value: Any) -> float:
     return float("nan") if value is None else float(value)
 
 
-def run_all(base: Params, geometries: Sequence[Mapping[str, Any]], traction_kg: Sequence[float],
-            out_dir: str | Path, scenario: str = "pin", tissue_laws: Sequence[str] | None = None,
+def run_all(base: Induction, geometries: Sequence[Mapping[str, Any]], traction_kg: Sequence[float],
+            out_dir: str | Path, tissue_laws: Sequence[str] | None = None,
             progress: Callable[[str], None] | None = None) -> str:
-    """Simulate every geometry x traction x law (default: every law); write runs, the table,
-    the clinic comparison and the plot; return the Markdown of the table and the comparison."""
+    """Simulate ``base`` with every geometry x traction x law (default: every law), in its
+    scenario and model (the CLI's: the whole cervix); write runs, the table, the clinic
+    comparison and the plot; return the Markdown of the table and the comparison."""
     out = Path(out_dir)
-    if base.device not in compared():
-        raise ParameterError(f"parameter device = {base.device!r}: balloons compares balloons "
+    device = base.params.device
+    if device not in compared():
+        raise ParameterError(f"parameter device = {device!r}: balloons compares balloons "
                              f"(device = {' or '.join(repr(d) for d in compared())})")
     # Validate every combination before the first run, so bad input writes nothing.
-    cases = [(g, kg, base.replace(**{"device": base.device, **g}, traction_total_N=kg * G, tissue_law=law))
+    cases = [(g, kg, base.with_params(**{"device": device, **g}, traction_total_N=kg * G,
+                                      tissue_law=law))
              for law in (tissue_laws or list(laws.REGISTRY)) for kg in traction_kg for g in geometries]
     rows, curves = [], []
-    for geometry, kg, p in cases:
+    for geometry, kg, induction in cases:
+        p = induction.params
         name = f"{label(geometry)}, {kg:g} kg, {p.tissue_law}"
         if progress is not None:
             progress(name)
         try:
-            traj = simulate(p, scenario, variants.WHOLE_MODEL)
+            traj = simulate(induction)
         except RuntimeError as exc:  # a failed run is its own row; the comparison goes on
             rows.append({**_row(geometry, kg, p), "end_reason": "failed: " + one_line(exc)})
             continue

@@ -14,22 +14,22 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from cervixmj.engine import Batched
-from cervixmj.params import Params
+from cervixmj.induction import Induction, common
 from cervixmj.simulation import run, structure_key
 from cervixmj.trajectory import Trajectory
-from cervixmj.variants import PAPER_MODEL
 
 #: A batch logs every step of every member (members x the longest run's steps); split so
 #: that no batch's log exceeds this many steps (4e6 steps of the full model: ~1.3 GB).
 MAX_BATCH_STEPS = 4_000_000
 
 
-def _by_log_size(idx: list[int], params: Sequence[Params]) -> list[list[int]]:
+def _by_log_size(idx: list[int], inductions: Sequence[Induction]) -> list[list[int]]:
     """Consecutive parts of ``idx`` whose batch log stays within MAX_BATCH_STEPS."""
     parts: list[list[int]] = [[]]
     longest = 0
     for i in idx:
-        steps = params[i].max_time_h * 3600.0 / params[i].timestep_s + 1
+        p = inductions[i].params
+        steps = p.max_time_h * 3600.0 / p.timestep_s + 1
         if parts[-1] and (len(parts[-1]) + 1) * max(longest, steps) > MAX_BATCH_STEPS:
             parts.append([])
             longest = 0
@@ -38,23 +38,26 @@ def _by_log_size(idx: list[int], params: Sequence[Params]) -> list[list[int]]:
     return parts
 
 
-def simulate_many(params: Sequence[Params], scenario: str = "pin", model: str = PAPER_MODEL,
-                  nthread: int = 0, progress: Callable[[int], None] | None = None
-                  ) -> list[Trajectory | Exception]:
-    """Run inductions together; one Trajectory per parameter set, or the exception it failed
-    with. ``progress`` is called with the number of inductions finished so far."""
-    out: list[Trajectory | Exception | None] = [None] * len(params)
+def simulate_many(inductions: Sequence[Induction], nthread: int = 0,
+                  progress: Callable[[int], None] | None = None) -> list[Trajectory | Exception]:
+    """Run inductions of one model and scenario together (ParameterError otherwise); one
+    Trajectory per induction, or the exception it failed with. ``progress`` is called with
+    the number of inductions finished so far."""
+    if not inductions:
+        return []
+    common(inductions)
+    out: list[Trajectory | Exception | None] = [None] * len(inductions)
     groups: dict[tuple, list[int]] = {}
-    for i, p in enumerate(params):
-        groups.setdefault(structure_key(p, model), []).append(i)
+    for i, induction in enumerate(inductions):
+        groups.setdefault(structure_key(induction.params, induction.model), []).append(i)
     finished = 0
-    for idx in (part for group in groups.values() for part in _by_log_size(group, params)):
+    for idx in (part for group in groups.values() for part in _by_log_size(group, inductions)):
         def report(k: int, offset: int = finished) -> None:
             if progress is not None:
                 progress(offset + k)
 
         try:
-            results = run([params[i] for i in idx], scenario, model, Batched, nthread=nthread,
+            results = run([inductions[i] for i in idx], Batched, nthread=nthread,
                           on_finished=report)
         except Exception as exc:  # a failure of the batch itself fails its members alike
             results = [exc] * len(idx)

@@ -16,6 +16,7 @@ from pathlib import Path
 from cervixmj import devices, laws, variants
 from cervixmj import params as params_mod
 from cervixmj.control import SCENARIOS
+from cervixmj.induction import Induction
 from cervixmj.parameter import one_line
 from cervixmj.params import ParameterError
 from cervixmj.progress import Progress
@@ -192,7 +193,7 @@ def _progress_hours(total_h: float, label: str) -> Progress:
     return Progress(label, total_h, "h simulated", decimals=2)
 
 
-def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
+def _simulate(args: argparse.Namespace, induction: Induction) -> None:
     from cervixmj.outputs import check_out_file, check_run_dir, write_run
     from cervixmj.simulation import simulate
 
@@ -200,11 +201,11 @@ def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
     if args.rrd is not None:
         check_out_file(args.rrd, (".rrd",), "--rrd")
     if args.check:
-        variants.check_builds(p, args.model)
+        induction.check_builds()
         print(f"ok: parameters valid, the {args.model} model builds, {args.out} is writable")
         return
-    with _progress_hours(p.max_time_h, f"{args.model}/{args.scenario}") as bar:
-        traj = simulate(p, args.scenario, args.model, progress=lambda t: bar.update_to(t / 3600.0))
+    with _progress_hours(induction.params.max_time_h, f"{args.model}/{args.scenario}") as bar:
+        traj = simulate(induction, progress=lambda t: bar.update_to(t / 3600.0))
         bar.update_to(traj.summary["end_time_h"])
     out = write_run(traj, args.out)
     if args.rrd is not None:
@@ -221,7 +222,7 @@ def _simulate(args: argparse.Namespace, p: params_mod.Params) -> None:
           f"-> {out}")
 
 
-def _reproduce(args: argparse.Namespace, p: params_mod.Params) -> None:
+def _reproduce(args: argparse.Namespace, induction: Induction) -> None:
     from cervixmj.control import SCENARIOS as scenarios
     from cervixmj.outputs import check_out_dir, check_run_dir
     from cervixmj.reproduce import reproduce
@@ -236,9 +237,9 @@ def _reproduce(args: argparse.Namespace, p: params_mod.Params) -> None:
                 bar.advance()
             bar.note(scenario)
 
-        md, _ = reproduce(p, args.out, progress=step)
+        md, _ = reproduce(induction, args.out, progress=step)
         bar.update_to(len(SCENARIOS))
-    print(f"Quarter model vs Smith 2013 (MuJoCo timestep {p.timestep_s:g} s)\n")
+    print(f"Quarter model vs Smith 2013 (MuJoCo timestep {induction.params.timestep_s:g} s)\n")
     print(md)
     print(f"figures, tables and runs in {Path(args.out)}/")
 
@@ -250,7 +251,7 @@ def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
     check_out_dir(args.out)
     geometries, traction_kg, tissue_laws = balloons.plan(raw_config)
     raw_config = {k: v for k, v in raw_config.items() if k != "balloons"}
-    p = params_mod.load(raw_config, args.assign, model=variants.WHOLE_MODEL)
+    base = Induction.of(variants.WHOLE_MODEL, args.scenario, args.assign, raw_config)
     runs = len(geometries) * len(traction_kg) * len(tissue_laws)
     with Progress("balloons", runs, "runs") as bar:
         started = [False]
@@ -261,8 +262,7 @@ def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
             started[0] = True
             bar.note(name)
 
-        md = balloons.run_all(p, geometries, traction_kg, args.out, args.scenario, tissue_laws,
-                              progress=step)
+        md = balloons.run_all(base, geometries, traction_kg, args.out, tissue_laws, progress=step)
         bar.update_to(runs)
     print(f"Full cervix, balloon geometries and tractions (scenario {args.scenario})\n")
     print(md)
@@ -297,19 +297,18 @@ def _render(args: argparse.Namespace) -> None:
         check_out_dir(args.out, "--out (--frames)")
     else:
         check_out_file(args.out, (f".{fmt}",))
-    traj = p = None
+    traj = induction = None
     if args.run:
         from cervixmj.outputs import load_run_with_motion
 
         traj = load_run_with_motion(args.run, "renders", bool(args.config or args.assign))
     else:
-        p = _model_params(args, args.model)
+        induction = _induction(args, args.model)
     # The worker processes start now, and import while the run is simulated.
     with render.start_workers(render.frame_count(args.seconds, args.fps), args.workers) as workers:
         if traj is None:
-            with _progress_hours(p.max_time_h, f"simulate {args.model}") as bar:
-                traj = simulate(p, args.scenario, args.model,
-                                progress=lambda t: bar.update_to(t / 3600.0))
+            with _progress_hours(induction.params.max_time_h, f"simulate {args.model}") as bar:
+                traj = simulate(induction, progress=lambda t: bar.update_to(t / 3600.0))
                 bar.update_to(traj.summary["end_time_h"])
         with Progress("render", None, "frames") as bar:
             extras = render.Extras(args.anatomy, args.labels, args.gauge, args.inset,
@@ -331,11 +330,10 @@ def _record(args: argparse.Namespace) -> None:
     print(f"recording -> {record(traj, args.out)} (open with: rerun {args.out})")
 
 
-def _model_params(args: argparse.Namespace, model: str) -> params_mod.Params:
-    """The parameters of --config and --set on the model's defaults, checked against it."""
-    p = params_mod.load(args.config, args.assign, model=model)
-    variants.get(model).check(p)
-    return p
+def _induction(args: argparse.Namespace, model: str) -> Induction:
+    """The induction of --config and --set on the model's defaults, in --scenario (or the
+    first scenario where the command has none), checked against the model."""
+    return Induction.of(model, getattr(args, "scenario", SCENARIOS[0]), args.assign, args.config)
 
 
 def _cluster_kwargs(args: argparse.Namespace) -> dict:
@@ -412,16 +410,16 @@ def _phantom(args: argparse.Namespace) -> None:
     (its ``simulator`` argument is the hook for a paced, real-time run)."""
     from cervixmj.phantom import command
 
-    p = _model_params(args, args.model)
+    induction = _induction(args, args.model)
     if not args.realtime:
         if args.rerun_live is not None:
             raise ParameterError("--rerun-live streams a paced run: add --realtime")
-        return command.run(args, p)
+        return command.run(args, induction)
     from cervixmj.phantom import realtime
 
     if args.find_fastest:
         raise ParameterError("--realtime plays one run: drop --find-fastest")
-    command.run(args, p, simulator=realtime.simulator(args.realtime_speed, args.rerun_live))
+    command.run(args, induction, simulator=realtime.simulator(args.realtime_speed, args.rerun_live))
 
 
 def _bench(args: argparse.Namespace) -> None:
@@ -435,11 +433,11 @@ def _balloons_command(args: argparse.Namespace) -> None:
 
 
 def _simulate_command(args: argparse.Namespace) -> None:
-    _simulate(args, _model_params(args, args.model))
+    _simulate(args, _induction(args, args.model))
 
 
 def _reproduce_command(args: argparse.Namespace) -> None:
-    _reproduce(args, _model_params(args, variants.PAPER_MODEL))
+    _reproduce(args, _induction(args, variants.PAPER_MODEL))
 
 
 COMMANDS = {"simulate": _simulate_command, "reproduce": _reproduce_command,

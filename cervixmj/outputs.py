@@ -29,6 +29,7 @@ import numpy as np
 
 from cervixmj import params as params_mod
 from cervixmj import variants
+from cervixmj.induction import Induction
 from cervixmj.parameter import ParameterError, saved_run
 from cervixmj.trajectory import Trajectory
 
@@ -263,14 +264,18 @@ def load_run(folder: str | Path) -> Trajectory:
         raise ParameterError(f"{where}: trajectory.csv holds no run (fewer than two rows)")
     with saved_run():  # a schedule file it names need not exist any more
         p = params_mod.load(overrides=summary["params"], model=summary["model"])
+    try:
+        induction = Induction(p, summary.get("scenario"), summary["model"])
+    except ParameterError as exc:
+        raise ParameterError(f"{where}: {exc}") from None
     qpos = None
     if joints is not None:
-        names = joint_names(variants.get(summary["model"]).spec(p))
+        names = joint_names(induction.variant.spec(p))
         if list(joints)[1:] != names or not np.array_equal(joints.get("time_s"), columns["time_s"]):
             raise ParameterError(f"{where}: joint_positions.csv does not match the model or the "
                                  "trajectory's rows")
         qpos = np.column_stack([joints[n] for n in names])
-    return Trajectory(columns, summary, p, qpos=qpos)
+    return Trajectory(columns, summary, induction, qpos=qpos)
 
 
 def write_table(rows: Sequence[dict[str, Any]], csv_path: Path, md_path: Path) -> str:

@@ -106,6 +106,9 @@ class _Derived:
     """Validation and the derived quantities in SI that the model and the laws read."""
 
     def __post_init__(self) -> None:
+        if self.variant not in variants.REGISTRY:
+            raise ParameterError(f"a parameter set made for the model {self.variant!r}: must be one "
+                                 f"of {', '.join(repr(m) for m in variants.REGISTRY)}")
         for spec in PARAMS.values():
             spec.check(getattr(self, spec.name))
         _check_sizes(self)
@@ -134,21 +137,27 @@ class _Derived:
         return 2.0 * (self.wall_thickness_cm + self.initial_opening_cm) - 0.01
 
     def replace(self, **changes: Any) -> Params:
+        """These values with ``changes``, checked; made for the same variant."""
         return load(overrides=changes, base=self)
 
     def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """Every parameter by name (what summary.json saves; the variant is its ``model``)."""
+        return {name: getattr(self, name) for name in PARAMS}
 
 
 Params = dataclasses.make_dataclass(
     "Params",
     [(s.name, type(s.default), dataclasses.field(default=s.default, metadata={"param": s}))
-     for s in PARAMS.values()],
+     for s in PARAMS.values()]
+    # Not a parameter: the model variant whose defaults the set was made from (defaults(),
+    # load(model=...)), kept by replace(); an Induction refuses to run it on another.
+    + [("variant", str, dataclasses.field(default=variants.PAPER_MODEL))],
     bases=(_Derived,), frozen=True)
 Params.__module__ = __name__  # pickled by name for Dask workers
 Params.__doc__ = ("Model, device, tissue-law and run parameters (``cervixmj params`` lists "
-                  "them). Defaults: Smith 2013 (smith2013.py).")
-FIELDS = {f.name: f for f in dataclasses.fields(Params)}
+                  "them), and the model ``variant`` they were made for. Defaults: Smith 2013 "
+                  "(smith2013.py).")
+FIELDS = {f.name: f for f in dataclasses.fields(Params) if f.name in PARAMS}
 
 
 def check_name(name: str) -> None:
@@ -209,9 +218,9 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 
 
 def defaults(model: str = variants.PAPER_MODEL) -> Params:
-    """The default parameter set of a model variant (``cervixmj.variants``)."""
+    """The default parameter set of a model variant (``cervixmj.variants``), made for it."""
     variant = variants.get(model)
-    return Params(**{"device": variant.default_device, **variant.defaults})
+    return Params(**{"device": variant.default_device, **variant.defaults}, variant=variant.name)
 
 
 def load(
@@ -222,8 +231,10 @@ def load(
     model: str = variants.PAPER_MODEL,
 ) -> Params:
     """The model's defaults (or ``base``), then the TOML file's keys (or a parsed mapping),
-    then ``--set`` assignments, then ``overrides``."""
-    values = (base or defaults(model)).as_dict()
+    then ``--set`` assignments, then ``overrides``. The set is made for ``model`` (or for
+    ``base``'s variant)."""
+    base = base or defaults(model)
+    values = base.as_dict()
     layers: list[Mapping[str, Any]] = []
     if isinstance(config, Mapping):
         layers.append(config)
@@ -244,7 +255,7 @@ def load(
             if isinstance(value, dict):
                 raise ParameterError(f"config table [{name!r}] is not a parameter; use top-level keys")
             values[name] = _coerce(name, value)
-    return Params(**values)
+    return Params(**values, variant=base.variant)
 
 
 def describe() -> list[tuple[str, Any, str, str, str, str]]:

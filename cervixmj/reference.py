@@ -7,9 +7,10 @@ With theta = theta_R1 the only coordinate (kinematics.py), virtual work of Eq. 6
 
 with the controller evaluated on the state itself (no algebraic loop: the rate is l sin(theta)
 theta'). The system is stiff (I/B1 ~ 1e-7 s), hence Radau. This module shares only the
-parameter set with the MuJoCo path: it writes the paper's ramps, feedback law and geometry
-itself (nothing from control.py, kinematics.py or the laws), so that a wrong ramp or law
-in the engine cannot pass the agreement tests by being wrong in both.
+induction (parameter set and scenario) with the MuJoCo path: it writes the paper's ramps,
+feedback law and geometry itself (nothing from control.py, kinematics.py or the laws), so
+that a wrong ramp or law in the engine cannot pass the agreement tests by being wrong in
+both.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from cervixmj.induction import Induction
+from cervixmj.parameter import ParameterError
 from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory, sample_times, summarize
 from cervixmj.variants import PAPER_MODEL
@@ -85,8 +88,13 @@ class ReducedQuarter:
         return np.array([omega, torque / self.inertia])
 
 
-def solve(p: Params, scenario: str = "pin", rtol: float = 1e-8) -> Trajectory:
-    """Run one induction with the reduced model; same outputs as :func:`cervixmj.simulate`."""
+def solve(induction: Induction, rtol: float = 1e-8) -> Trajectory:
+    """Run one induction of the paper's model with the reduced model; same outputs as
+    :func:`cervixmj.simulate`. An induction of another model is refused (ParameterError)."""
+    if induction.model != PAPER_MODEL:
+        raise ParameterError(f"the reference solves the {PAPER_MODEL} model, not the "
+                             f"{induction.model} model")
+    p, scenario = induction.params, induction.scenario
     m = ReducedQuarter(p, scenario)
     t_end = p.max_time_h * 3600.0
     # Full dilation: the opening radius reaches the stop diameter's half.
@@ -122,7 +130,7 @@ def solve(p: Params, scenario: str = "pin", rtol: float = 1e-8) -> Trajectory:
                         end_reason=end_reason, max_k1=max(k_steps[:, 0].max(), k_samples[:, 0].max()),
                         max_k2=max(k_steps[:, 1].max(), k_samples[:, 1].max()),
                         wall_time_s=wall, solver="reference-radau")
-    return Trajectory(columns, summary, p)
+    return Trajectory(columns, summary, induction)
 
 
 class _Piecewise:

@@ -7,14 +7,16 @@ and one PNG per scenario redraws the paper's Figs. 4-6.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from cervixmj import figures, laws, reference, smith2013, variants
 from cervixmj.control import SCENARIOS
+from cervixmj.induction import Induction
 from cervixmj.outputs import write_run, write_table
-from cervixmj.params import ParameterError, Params
+from cervixmj.params import ParameterError
 from cervixmj.simulation import simulate
 
 QUANTITIES = ("final_dilation_cm", "final_effacement_cm", "end_time_h", "plateau_rate_cm_per_h",
@@ -37,10 +39,15 @@ def comparison_rows(runs: dict[str, tuple[Any, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
-def reproduce(p: Params, out_dir: str | Path,
+def reproduce(base: Induction, out_dir: str | Path,
               progress: Callable[[str], None] | None = None) -> tuple[str, dict[str, Any]]:
-    """Run all three scenarios; returns the Markdown table and the runs by scenario."""
+    """Run ``base`` in all three scenarios (its own is replaced by each), on the paper's
+    model; returns the Markdown table and the runs by scenario."""
     out = Path(out_dir)
+    p = base.params
+    if base.model != variants.PAPER_MODEL:
+        raise ParameterError(f"the paper's scenarios are of the {variants.PAPER_MODEL} model, not "
+                             f"the {base.model} model")
     if p.tissue_law != laws.PAPER_LAW:
         raise ParameterError(f"parameter tissue_law = {p.tissue_law!r}: the paper's scenarios and "
                              "their reference are the rate-feedback law")
@@ -48,8 +55,9 @@ def reproduce(p: Params, out_dir: str | Path,
     for scenario in SCENARIOS:
         if progress is not None:
             progress(scenario)
-        engine = simulate(p, scenario, variants.PAPER_MODEL)
-        ref = reference.solve(p, scenario)
+        induction = dataclasses.replace(base, scenario=scenario)
+        engine = simulate(induction)
+        ref = reference.solve(induction)
         write_run(engine, out / scenario)
         write_run(ref, out / f"{scenario}_reference")
         figures.scenario_figure(scenario, engine.columns, ref.columns,

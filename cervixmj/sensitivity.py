@@ -24,6 +24,7 @@ from SALib.sample import sobol as sobol_sample
 from cervixmj import figures, variants
 from cervixmj import params as params_mod
 from cervixmj.control import SCENARIOS
+from cervixmj.induction import Induction
 from cervixmj.outputs import write_table
 from cervixmj.params import ParameterError
 from cervixmj.sweep import CHUNK_SIZE, Sweep, parse_ranges, run_sweep, table
@@ -77,9 +78,9 @@ def numeric_outputs(model: str, scenario: str, base: dict) -> list[str] | None:
     from cervixmj.simulation import simulate
 
     try:
-        p = params_mod.load(base, model=model)
-        p = p.replace(max_time_h=2 * p.timestep_s / 3600.0)
-        summary = simulate(p, scenario, model).summary
+        induction = Induction.of(model, scenario, config=base)
+        summary = simulate(induction.with_params(
+            max_time_h=2 * induction.params.timestep_s / 3600.0)).summary
     except (ParameterError, RuntimeError):
         return None
     return [k for k, v in summary.items()

@@ -21,6 +21,7 @@ import numpy as np
 
 from cervixmj import control, devices, kinematics, laws, variants
 from cervixmj.engine import Batched, Single, Springs
+from cervixmj.induction import Induction, common
 from cervixmj.laws.base import Observation, Passive
 from cervixmj.parameter import ParameterError, one_line
 from cervixmj.params import Params
@@ -79,29 +80,29 @@ def arm_contact_sensors(model: mujoco.MjModel, variant: variants.Variant) -> np.
     return np.array(found)
 
 
-def simulate(p: Params, scenario: str = "pin", model: str = variants.PAPER_MODEL,
-             progress: Callable[[float], None] | None = None) -> Trajectory:
+def simulate(induction: Induction, progress: Callable[[float], None] | None = None) -> Trajectory:
     """Run one induction; returns sampled columns and the summary (see trajectory.py).
 
     ``progress``, if given, is called with the simulated time in seconds now and then.
     A failed run raises its RuntimeError.
     """
-    (result,) = run([p], scenario, model, Single, on_time=progress)
+    (result,) = run([induction], Single, on_time=progress)
     if isinstance(result, Exception):
         raise result
     return result
 
 
-def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched, *,
-        nthread: int = 0, on_time: Callable[[float], None] | None = None,
+def run(inductions: Sequence[Induction], engine_type=Batched, *, nthread: int = 0,
+        on_time: Callable[[float], None] | None = None,
         on_finished: Callable[[int], None] | None = None) -> list[Trajectory | Exception]:
-    """Step inductions of one structure together (see :func:`structure_key`); one
-    Trajectory per parameter set, or the exception it failed with (the others run on).
+    """Step inductions of one model, scenario and structure together (see
+    :func:`structure_key`); one Trajectory per induction, or the exception it failed with
+    (the others run on).
 
     ``on_time(t_s)`` is called every 500 steps with the first induction's time;
     ``on_finished(k)`` each time an induction ends, with how many have.
     """
-    steps = stepwise(params, scenario, model, engine_type, nthread=nthread, on_time=on_time,
+    steps = stepwise(inductions, engine_type, nthread=nthread, on_time=on_time,
                      on_finished=on_finished)
     while True:
         try:
@@ -110,14 +111,21 @@ def run(params: Sequence[Params], scenario: str, model: str, engine_type=Batched
             return end.value
 
 
-def stepwise(params: Sequence[Params], scenario: str, model: str, engine_type=Batched, *,
-             nthread: int = 0, on_time: Callable[[float], None] | None = None,
+def stepwise(inductions: Sequence[Induction], engine_type=Batched, *, nthread: int = 0,
+             on_time: Callable[[float], None] | None = None,
              on_finished: Callable[[int], None] | None = None
              ) -> Generator[np.ndarray, None, list[Trajectory | Exception]]:
     """:func:`run` a step at a time, for a caller that paces it (the live viewer): yields
     after every step that step's log rows (nsim x ``Layout.width``; a view, copy what is
     kept) and returns what :func:`run` returns. Until it ends or is closed, MuJoCo's
-    warnings go to its runs."""
+    warnings go to its runs. The inductions must be of one model and scenario
+    (ParameterError before any step otherwise)."""
+    if not inductions:
+        if on_finished is not None:
+            on_finished(0)
+        return []
+    model, scenario = common(inductions)
+    params = [induction.params for induction in inductions]
     variant = variants.get(model)
     results: list[Trajectory | Exception | None] = [None] * len(params)
     built: list[tuple[int, mujoco.MjModel]] = []
@@ -530,7 +538,7 @@ def finish(layout: Layout, p: Params, scenario: str, log: np.ndarray, end_reason
             summary[f"max_k1_Nm_per_rad_arm{k}"] = float(k1_log[:, k].max())
             summary[f"max_k2_N_per_m_arm{k}"] = float(k2_log[:, k].max())
     summary.update(layout.binding.summary(log[:, blocks["device"]], held, columns, end_reason, end_s, p))
-    return Trajectory(columns, summary, p, qpos=qpos)
+    return Trajectory(columns, summary, Induction(p, scenario, variant.name), qpos=qpos)
 
 
 def interpolate_qpos(model: mujoco.MjModel, times: np.ndarray, qpos: np.ndarray,

@@ -27,9 +27,10 @@ import pyarrow.parquet as pq
 from cervixmj import params as params_mod
 from cervixmj import variants
 from cervixmj.control import SCENARIOS
+from cervixmj.induction import Induction
 from cervixmj.outputs import atomic_path, atomic_write, csv_text
 from cervixmj.parameter import one_line
-from cervixmj.params import ParameterError, Params
+from cervixmj.params import ParameterError
 
 CHUNK_SIZE = 64
 SAMPLERS = ("lhs", "sobol")
@@ -190,13 +191,18 @@ def check(cfg: Mapping[str, Any], out_dir: str | Path | None = None) -> tuple[in
     if out_dir is not None:
         Sweep(model, scenario, base, points, out_dir).check_plan()
     bad = []
-    variant = variants.get(model)
     for index, varied in enumerate(points):
         try:
-            variant.check(params_mod.load(base, overrides=varied, base=params_mod.defaults(model)))
+            _induction(model, scenario, base, varied)
         except ParameterError as exc:
             bad.append(f"induction {index}: {exc}")
     return len(points), bad
+
+
+def _induction(model: str, scenario: str, base: dict, varied: dict[str, Any]) -> Induction:
+    """One point's induction: the model's defaults, the base, the point's values."""
+    return Induction(params_mod.load(base, overrides=varied, base=params_mod.defaults(model)),
+                     scenario, model)
 
 
 def run_chunk(model: str, scenario: str, base: dict, indexed_points: list[tuple[int, dict]],
@@ -207,14 +213,13 @@ def run_chunk(model: str, scenario: str, base: dict, indexed_points: list[tuple[
     from cervixmj.batch import simulate_many
 
     rows: dict[int, dict] = {}
-    valid: list[tuple[int, dict, Params]] = []
+    valid: list[tuple[int, dict, Induction]] = []
     for index, varied in indexed_points:
         try:
-            valid.append((index, varied, params_mod.load(base, overrides=varied,
-                                                         base=params_mod.defaults(model))))
+            valid.append((index, varied, _induction(model, scenario, base, varied)))
         except ParameterError as exc:
             rows[index] = result_row(index, varied, exc)
-    outcomes = simulate_many([p for _, _, p in valid], scenario, model, nthread=nthread) if valid else []
+    outcomes = simulate_many([induction for _, _, induction in valid], nthread=nthread)
     for (index, varied, _), outcome in zip(valid, outcomes):
         rows[index] = result_row(index, varied, outcome)
     return [rows[i] for i, _ in indexed_points]

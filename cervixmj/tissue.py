@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cervixmj.induction import Induction
 from cervixmj.laws.schedule import COLUMNS
 from cervixmj.outputs import atomic_write, csv_text
 from cervixmj.params import defaults
@@ -27,7 +28,7 @@ def table() -> str:
     """The schedule's CSV text, from a fresh run of the paper's model (pin, defaults, every
     step)."""
     p = defaults(PAPER_MODEL)
-    run = simulate(p.replace(sample_interval_s=p.timestep_s), "pin", PAPER_MODEL)
+    run = simulate(Induction(p.replace(sample_interval_s=p.timestep_s), "pin", PAPER_MODEL))
     return csv_text({c: run.columns[c] for c in COLUMNS})
 
 

@@ -1,5 +1,5 @@
 """The result of one induction, the same shape whichever solver produced it, and carrying
-what made it: its parameters, model, device, tissue law and scenario.
+what made it: its Induction (parameters, scenario, model), hence its device and tissue law.
 
 Columns are 1-D numpy arrays sampled on a common time grid, named with their units.
 Peak spring constants are taken over every solver step, not just the samples, because
@@ -9,16 +9,20 @@ the paper's maxima occur in the first minutes, between samples.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from cervixmj.induction import Induction
+    from cervixmj.params import Params
 
 
 @dataclasses.dataclass
 class Trajectory:
     columns: dict[str, np.ndarray]
     summary: dict[str, Any]
-    params: Any  # cervixmj.params.Params
+    induction: Induction  # what was run
     #: MuJoCo joint positions on the same grid (engine runs only), to render or record
     qpos: np.ndarray | None = None
 
@@ -26,12 +30,16 @@ class Trajectory:
         return self.columns[name]
 
     @property
+    def params(self) -> Params:
+        return self.induction.params
+
+    @property
     def model(self) -> str:
-        return self.summary["model"]
+        return self.induction.model
 
     @property
     def scenario(self) -> str:
-        return self.summary["scenario"]
+        return self.induction.scenario
 
     @property
     def device(self) -> str:

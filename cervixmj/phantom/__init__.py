@@ -2,10 +2,11 @@
 clinical inductions with the true inertia, the motor commands that play them, the live
 controller and the motors they need (docs/phantom.md).
 
+    induction = Induction(p, "pin")             # a clinical induction (cervixmj.induction)
     fast = accelerate(p, 45.0)                  # the clinical set played in 45 s
-    run = run_accelerated(p, 45.0)              # simulated, judged against the clinical run
+    run = run_accelerated(induction, 45.0)      # simulated, judged against the clinical run
     write(run, "results/phantom")               # the run folder, motor files included
-    search = find_fastest(p)                    # the shortest D within 2 %
+    search = find_fastest(induction)            # the shortest D within 2 %
 """
 
 from cervixmj.phantom.controller import Motor, PhantomController, motors

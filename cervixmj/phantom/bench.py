@@ -25,6 +25,7 @@ import numpy as np
 
 from cervixmj import control, devices, kinematics, variants
 from cervixmj.engine import Single, Springs
+from cervixmj.induction import Induction
 from cervixmj.laws.base import Observation, Passive
 from cervixmj.model import MODELS_DIR
 from cervixmj.outputs import atomic_write, csv_text
@@ -329,10 +330,9 @@ class PredictiveController(PhantomController):
     measured.
     """
 
-    def __init__(self, params: Params, scenario: str = "pin", model: str = variants.WHOLE_MODEL,
-                 control_rate_hz: float = CONTROL_RATE_HZ):
-        super().__init__(params, scenario, model, control_rate_hz)
-        variant = variants.get(model)
+    def __init__(self, induction: Induction, control_rate_hz: float = CONTROL_RATE_HZ):
+        super().__init__(induction, control_rate_hz)
+        params, variant = induction.params, induction.variant
         model_ = variant.build(params.replace(timestep_s=self.period_s))
         binding = devices.get(params.device).bind(model_, variant)
         if binding.state_names:  # a balloon: a body of its own, which the bench does not measure
@@ -481,8 +481,8 @@ def hil_command(args: Any) -> None:
     _check_link(args)
     if not 1.0 <= args.control_rate_hz <= 1e4:
         raise ParameterError(f"--control-rate-hz {args.control_rate_hz:g}: must be in [1, 1e4]")
-    controller = PredictiveController(accelerated_params(args), args.scenario, variants.WHOLE_MODEL,
-                                      args.control_rate_hz)
+    controller = PredictiveController(Induction(accelerated_params(args), args.scenario,
+                                                variants.WHOLE_MODEL), args.control_rate_hz)
     try:
         link: Link = (protocol.SocketLink.connect(args.tcp) if args.tcp is not None
                       else protocol.SerialLink(args.serial))

@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from cervixmj.params import Params
+from cervixmj.induction import Induction
 from cervixmj.phantom import figure, runs, scaling, search
 from cervixmj.simulation import simulate
 
@@ -32,9 +32,10 @@ def _sizing_lines(rows: list[dict[str, Any]]) -> list[str]:
     return out
 
 
-def run(args: argparse.Namespace, p: Params, simulator: runs.Simulator = simulate) -> None:
-    """What the command does once its parameters are read (``p``: the clinical set).
-    ``simulator`` steps the accelerated run (a paced one plays it in real time)."""
+def run(args: argparse.Namespace, induction: Induction, simulator: runs.Simulator = simulate) -> None:
+    """What the command does once its parameters are read (``induction``: the clinical
+    one). ``simulator`` steps the accelerated run (a paced one plays it in real time)."""
+    p = induction.params
     runs.check_phantom_dir(args.out)
     scaling.check_duration(p, args.duration_s, "--duration-s")
     runs.check_control_rate(args.control_rate_hz, "--control-rate-hz")
@@ -43,9 +44,9 @@ def run(args: argparse.Namespace, p: Params, simulator: runs.Simulator = simulat
             state = "ok" if row["status"] == "ok" else row["status"]
             print(f"  D = {d:.4g} s: worst departure {row['worst_pct']:.3g} % ({state})", flush=True)
 
-        print(f"searching the fastest faithful duration ({args.model}, {args.scenario}) from "
+        print(f"searching the fastest faithful duration ({induction.model}, {induction.scenario}) from "
               f"the shortest D allowed up to {args.duration_s:g} s", flush=True)
-        found = search.find_fastest(p, args.scenario, args.model, start_s=args.duration_s,
+        found = search.find_fastest(induction, start_s=args.duration_s,
                                     control_rate_hz=args.control_rate_hz, progress=told)
         if found.run is None:
             raise RuntimeError(f"no faithful duration: at --duration-s {args.duration_s:g} the run "
@@ -56,11 +57,11 @@ def run(args: argparse.Namespace, p: Params, simulator: runs.Simulator = simulat
 
         def extra(folder: Path) -> None:
             found.write(folder)
-            figure.plot({args.model: found.tried}, {args.model: found.fastest_s},
+            figure.plot({induction.model: found.tried}, {induction.model: found.fastest_s},
                         folder / "departure.png", found.limit_pct)
     else:
-        result = runs.run_accelerated(p, args.duration_s, args.scenario, args.model,
-                                      args.control_rate_hz, what="--duration-s", simulator=simulator)
+        result = runs.run_accelerated(induction, args.duration_s, args.control_rate_hz,
+                                      what="--duration-s", simulator=simulator)
         extra = None
     out = runs.write(result, args.out, extra)
     s = result.trajectory.summary
@@ -68,7 +69,7 @@ def run(args: argparse.Namespace, p: Params, simulator: runs.Simulator = simulat
         bound = (" (the shortest --duration-s allows; faster may still be faithful)"
                  if found.at_range_limit else "")
         print(f"fastest faithful duration: {found.fastest_s:.3g} s{bound}")
-    print(_line(f"{args.model}/{args.scenario} in {s['accelerated_duration_s']:.4g} s "
+    print(_line(f"{induction.model}/{induction.scenario} in {s['accelerated_duration_s']:.4g} s "
                 f"(x{result.time_scale:.4g}, step {result.params.timestep_s:.3g} s), ended at "
                 f"{s['end_time_s']:.4g} s ({s['end_reason']})", result.departure))
     print("motors:")

@@ -14,9 +14,9 @@ import dataclasses
 import numpy as np
 
 from cervixmj import kinematics, laws, variants
+from cervixmj.induction import Induction
 from cervixmj.laws.base import Observation
 from cervixmj.parameter import ParameterError
-from cervixmj.params import Params
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,8 +49,8 @@ class PhantomController:
 
     with B the joint's damping (``pin_damping`` on R1, ``slide_damping`` on P1), q_ref = 0
     (the closed os: R1 at 0 rad, P1 at s_init) and K1 (R1), K2 (P1) from the rate-feedback
-    law on the measured opening rate of each arm's P1. ``params`` are those of the run the
-    phantom plays, normally an accelerated set (cervixmj.phantom.accelerate): the law's
+    law on the measured opening rate of each arm's P1. ``induction`` is the run the phantom
+    plays, normally of an accelerated set (cervixmj.phantom.accelerate): the law's
     gains and set point are then already in compressed time. It is the rate-feedback law
     whatever ``tissue_law`` says (a schedule is replayed from motor_commands.csv instead).
 
@@ -66,10 +66,11 @@ class PhantomController:
     re-stepped, so the motors get the law evaluated on the last measured state.
     """
 
-    def __init__(self, params: Params, scenario: str = "pin", model: str = variants.PAPER_MODEL,
-                 control_rate_hz: float = 1000.0):
+    def __init__(self, induction: Induction, control_rate_hz: float = 1000.0):
         if not (control_rate_hz > 0.0 and np.isfinite(control_rate_hz)):
             raise ParameterError(f"control_rate_hz = {control_rate_hz!r}: must be > 0")
+        self.induction = induction
+        params, scenario, model = induction.params, induction.scenario, induction.model
         self.params, self.scenario, self.model = params, scenario, model
         self.motors = motors(model)
         self.n_arms = len(self.motors) // 2

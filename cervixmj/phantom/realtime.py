@@ -14,8 +14,9 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from cervixmj import simulation, variants
+from cervixmj import simulation
 from cervixmj.engine import Single
+from cervixmj.induction import Induction
 from cervixmj.parameter import ParameterError
 from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory
@@ -162,8 +163,8 @@ def check_viewer(url: str, timeout_s: float = 1.0) -> None:
             "machine without a display) or run without --rerun-live") from None
 
 
-def run_realtime(p: Params, scenario: str = "pin", model: str = variants.WHOLE_MODEL, *, speed: float = 1.0,
-                 paced: bool = True, live_url: str | None = None) -> tuple[Trajectory, Pacing]:
+def run_realtime(induction: Induction, *, speed: float = 1.0, paced: bool = True,
+                 live_url: str | None = None) -> tuple[Trajectory, Pacing]:
     """One induction through the simulator's loop, each step paced to the wall clock
     (``speed`` simulated seconds per wall second), streamed to a rerun viewer at
     ``live_url`` if given. Returns the run, as :func:`cervixmj.simulate` would, and its
@@ -172,9 +173,9 @@ def run_realtime(p: Params, scenario: str = "pin", model: str = variants.WHOLE_M
         raise ParameterError(f"--realtime-speed {speed!r}: must be a positive number")
     live = None
     if live_url is not None:
-        layout = simulation.Layout(variants.get(model), p, variants.get(model).build(p))
-        live = LiveViewer(live_url, layout, p)
-    rows = simulation.stepwise([p], scenario, model, Single)
+        p, variant = induction.params, induction.variant
+        live = LiveViewer(live_url, simulation.Layout(variant, p, variant.build(p)), p)
+    rows = simulation.stepwise([induction], Single)
     last: list[np.ndarray] = []
 
     def times() -> Iterator[float]:
@@ -203,8 +204,8 @@ def run_realtime(p: Params, scenario: str = "pin", model: str = variants.WHOLE_M
 
 
 def simulator(speed: float = 1.0, live_url: str | None = None,
-              report: Callable[[str], None] = print) -> Callable[[Params, str, str], Trajectory]:
-    """A ``simulator(params, scenario, model)`` for ``phantom.run_accelerated`` that plays
+              report: Callable[[str], None] = print) -> Callable[[Induction], Trajectory]:
+    """A ``simulator(induction)`` for ``phantom.run_accelerated`` that plays
     the run in real time (``cervixmj phantom --realtime``) and reports its pacing. The
     viewer, if any, is checked now, before anything runs."""
     if not (isinstance(speed, int | float) and 0.0 < speed <= 1000.0):
@@ -212,8 +213,8 @@ def simulator(speed: float = 1.0, live_url: str | None = None,
     if live_url is not None:
         check_viewer(live_url)
 
-    def play(p: Params, scenario: str, model: str) -> Trajectory:
-        run, pacing = run_realtime(p, scenario, model, speed=speed, live_url=live_url)
+    def play(induction: Induction) -> Trajectory:
+        run, pacing = run_realtime(induction, speed=speed, live_url=live_url)
         report(pacing.line())
         return run
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from cervixmj import variants
+from cervixmj.induction import Induction
 from cervixmj.outputs import RUN_FILES, TMP_PREFIX, check_out_dir, write_run, write_table
 from cervixmj.parameter import ParameterError
 from cervixmj.params import Params
@@ -74,9 +74,11 @@ def every_step(p: Params) -> Params:
     return p.replace(sample_interval_s=p.timestep_s)
 
 
-def simulate_clinical(p: Params, accelerated: Params, scenario: str, model: str) -> Trajectory:
-    """The clinical twin of an accelerated set (scaling.clinical_twin), at every step."""
-    return simulate(every_step(scaling.clinical_twin(p, accelerated)), scenario, model)
+def simulate_clinical(induction: Induction, accelerated: Params) -> Trajectory:
+    """The clinical twin of an accelerated set (scaling.clinical_twin) of the clinical
+    ``induction``, at every step."""
+    twin = every_step(scaling.clinical_twin(induction.params, accelerated))
+    return simulate(dataclasses.replace(induction, params=twin))
 
 
 def resample(steps: Trajectory, p: Params) -> Trajectory:
@@ -86,9 +88,9 @@ def resample(steps: Trajectory, p: Params) -> Trajectory:
     t = sample_times(float(steps["time_s"][-1]), p.sample_interval_s)
     columns = {name: np.interp(t, steps["time_s"], v) for name, v in steps.columns.items()}
     columns["time_s"] = t
-    model = variants.get(steps.model).build(p)
-    qpos = interpolate_qpos(model, steps["time_s"], steps.qpos, t)
-    return Trajectory(columns, {**steps.summary, "params": p.as_dict()}, p, qpos=qpos)
+    induction = dataclasses.replace(steps.induction, params=p)
+    qpos = interpolate_qpos(induction.variant.build(p), steps["time_s"], steps.qpos, t)
+    return Trajectory(columns, {**steps.summary, "params": p.as_dict()}, induction, qpos=qpos)
 
 
 def check_control_rate(rate_hz: float, what: str = "control_rate_hz") -> None:
@@ -96,26 +98,25 @@ def check_control_rate(rate_hz: float, what: str = "control_rate_hz") -> None:
         raise ParameterError(f"{what} = {rate_hz!r}: must be in [1, 1e+06] Hz")
 
 
-Simulator = Callable[[Params, str, str], Trajectory]
+Simulator = Callable[[Induction], Trajectory]
 
 
-def run_accelerated(p: Params, duration_s: float, scenario: str = "pin", model: str = variants.PAPER_MODEL,
-                    control_rate_hz: float = 1000.0, clinical: Trajectory | None = None,
-                    what: str = "duration_s", simulator: Simulator = simulate,
-                    timestep_s: float | None = None) -> PhantomRun:
-    """The twin of the clinical set ``p`` played in ``duration_s`` seconds, simulated with the
-    true inertia and judged against the clinical run (``clinical``, if given, must be
-    :func:`simulate_clinical`'s for this D; ``timestep_s``: scaling.accelerate's).
-    ``simulator(params, scenario, model)`` steps the accelerated run (default:
-    ``simulation.simulate``; a paced one plays it in real time).
+def run_accelerated(induction: Induction, duration_s: float, control_rate_hz: float = 1000.0,
+                    clinical: Trajectory | None = None, what: str = "duration_s",
+                    simulator: Simulator = simulate, timestep_s: float | None = None) -> PhantomRun:
+    """The twin of the clinical ``induction`` played in ``duration_s`` seconds, simulated
+    with the true inertia and judged against the clinical run (``clinical``, if given, must
+    be :func:`simulate_clinical`'s for this D; ``timestep_s``: scaling.accelerate's).
+    ``simulator(induction)`` steps the accelerated run (default: ``simulation.simulate``; a
+    paced one plays it in real time).
     Bad input raises ParameterError; a failed run its RuntimeError."""
-    variants.get(model).check(p)
+    p = induction.params
     check_control_rate(control_rate_hz)
     fast = scaling.accelerate(p, duration_s, what, timestep_s)
     s = scaling.time_scale(p, duration_s)
     if clinical is None:
-        clinical = simulate_clinical(p, fast, scenario, model)
-    steps = simulator(every_step(fast), scenario, model)
+        clinical = simulate_clinical(induction, fast)
+    steps = simulator(dataclasses.replace(induction, params=every_step(fast)))
     departure = departure_pct(steps, clinical)
     traj = resample(steps, fast)
     traj.summary.update({

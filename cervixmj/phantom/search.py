@@ -15,13 +15,12 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from cervixmj.induction import Induction
 from cervixmj.outputs import write_table
 from cervixmj.parameter import one_line
-from cervixmj.params import Params
 from cervixmj.phantom import scaling
 from cervixmj.phantom.runs import FAITHFUL_PCT, PhantomRun, run_accelerated, simulate_clinical
 from cervixmj.trajectory import Trajectory
-from cervixmj.variants import PAPER_MODEL
 
 #: the departures (percent) a row of departure.csv holds, besides the whole run's peak K
 COLUMNS = ("dilation", "effacement", "peak_k", "worst", "end_time")
@@ -44,13 +43,13 @@ class Search:
         write_table(rows, folder / "departure.csv", folder / "departure.md")
 
 
-def find_fastest(p: Params, scenario: str = "pin", model: str = PAPER_MODEL, *, start_s: float = 45.0,
-                 limit_pct: float = FAITHFUL_PCT, rel_tol: float = 0.05, control_rate_hz: float = 1000.0,
-                 also_s: Sequence[float] = (),
+def find_fastest(induction: Induction, *, start_s: float = 45.0, limit_pct: float = FAITHFUL_PCT,
+                 rel_tol: float = 0.05, control_rate_hz: float = 1000.0, also_s: Sequence[float] = (),
                  progress: Callable[[float, dict[str, Any]], None] | None = None) -> Search:
-    """Search D in [the shortest D the range allows, ``start_s``] (see the module docstring),
-    then run the durations ``also_s`` too (more points of the curve). ``progress(D, row)`` is
-    called after each run."""
+    """Search D in [the shortest D the range allows, ``start_s``] (see the module docstring)
+    for the clinical ``induction``, then run the durations ``also_s`` too (more points of the
+    curve). ``progress(D, row)`` is called after each run."""
+    p = induction.params
     lo, _ = scaling.duration_range_s(p)
     scaling.check_duration(p, start_s, "--duration-s")
     twins: dict[float, Trajectory] = {}
@@ -61,9 +60,9 @@ def find_fastest(p: Params, scenario: str = "pin", model: str = PAPER_MODEL, *, 
         fast = scaling.accelerate(p, d)
         key = scaling.clinical_twin(p, fast).timestep_s
         if key not in twins:
-            twins[key] = simulate_clinical(p, fast, scenario, model)
+            twins[key] = simulate_clinical(induction, fast)
         try:
-            run = run_accelerated(p, d, scenario, model, control_rate_hz, clinical=twins[key])
+            run = run_accelerated(induction, d, control_rate_hz, clinical=twins[key])
         except RuntimeError as exc:  # the run left its bounds: as unfaithful as can be
             dep, status = {}, "failed: " + one_line(exc, 200).replace(",", ";")
         else:

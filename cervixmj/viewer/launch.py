@@ -11,10 +11,8 @@ import argparse
 import os
 import sys
 
-from cervixmj import params as params_mod
-from cervixmj import variants
+from cervixmj.induction import Induction
 from cervixmj.parameter import ParameterError
-from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory
 from cervixmj.viewer.playback import COMPRESSION_H_PER_S
 
@@ -36,12 +34,11 @@ def command(args: argparse.Namespace) -> None:
         from cervixmj.outputs import load_run_with_motion
 
         run = load_run_with_motion(args.run, "plays", bool(args.config or args.assign))
-        p, model, scenario = run.params, run.model, run.scenario
+        induction = run.induction
     else:
-        model, scenario = args.model, args.scenario
-        p = params_mod.load(args.config, args.assign, model=model)
-        variants.check_builds(p, model)
-    serve(p, scenario, model, compression_h_per_s=args.compression, run=run, host=args.host,
+        induction = Induction.of(args.model, args.scenario, args.assign, args.config)
+        induction.check_builds()
+    serve(induction, compression_h_per_s=args.compression, run=run, host=args.host,
           port=args.port, native=args.native)
 
 
@@ -81,15 +78,15 @@ def warning(port: int) -> str:
             "127.0.0.1")
 
 
-def serve(p: Params, scenario: str, model: str, *, compression_h_per_s: float,
-          run: Trajectory | None = None, host: str = "127.0.0.1", port: int | None = None,
-          native: bool = False) -> None:
-    """Start the viewer and block until it is closed (Ctrl-C).
+def serve(induction: Induction, *, compression_h_per_s: float, run: Trajectory | None = None,
+          host: str = "127.0.0.1", port: int | None = None, native: bool = False) -> None:
+    """Start the viewer on ``induction`` (stepped live, or ``run``, the saved run of it)
+    and block until it is closed (Ctrl-C).
 
     Web: prints the URL as the first line on stdout, then Studio's own banner."""
     from cervixmj.viewer.plugins import InductionSim, Panel
 
-    plugins = [Panel(), InductionSim(p, scenario, model, compression_h_per_s, run)]
+    plugins = [Panel(), InductionSim(induction, compression_h_per_s, run)]
     if native:
         _native(plugins)
         return

@@ -12,9 +12,9 @@ import time
 import mujoco
 import numpy as np
 
-from cervixmj import variants
 from cervixmj.drawing import hours_minutes
 from cervixmj.engine import Single
+from cervixmj.induction import Induction
 from cervixmj.parameter import one_line
 from cervixmj.params import Params
 from cervixmj.simulation import Layout, interpolate_qpos, stepwise
@@ -82,18 +82,19 @@ class Live:
     """One induction stepped on demand through the project's loop (``stepwise`` on the
     ``Single`` engine, so every step is the step ``cervixmj simulate`` takes)."""
 
-    def __init__(self, p: Params, scenario: str, model: str, shown: mujoco.MjModel):
+    def __init__(self, induction: Induction, shown: mujoco.MjModel):
         """``shown`` is the model the viewer displays (the variant's scene): its joints are
         the simulated model's, so the loop's log rows apply to it."""
-        self.params = p
-        self.layout = layout = Layout(variants.get(model), p, shown)
+        self.induction = induction
+        p = self.params = induction.params
+        self.layout = layout = Layout(induction.variant, p, shown)
         self._columns, self._offset = _column_map(layout, p)
         self.history = History(shown.nq)
         start = np.zeros(layout.width)
         start[layout.blocks["qpos"]] = shown.qpos0
         self._append(start)
         self.result: Trajectory | Exception | None = None
-        self._steps = stepwise([p], scenario, model, Single)
+        self._steps = stepwise([induction], Single)
 
     def _append(self, row: np.ndarray) -> None:
         b = self.layout.blocks

@@ -19,8 +19,9 @@ from mujoco.studio import messages, plugin
 from mujoco.studio.dear_imgui import dear_imgui as imgui
 from mujoco.studio.implot import implot
 
-from cervixmj import devices, variants
+from cervixmj import devices
 from cervixmj.drawing import hours_minutes
+from cervixmj.induction import Induction
 from cervixmj.model import compile_spec
 from cervixmj.parameter import ParameterError, Slider, one_line
 from cervixmj.params import PARAMS, Params
@@ -49,8 +50,7 @@ class InductionSnapshot(messages.Snapshot):
     playing: bool
     compression_h_per_s: float
     status: str
-    params: Params
-    model: str
+    induction: Induction  # the run shown
     live: bool  # a live run: the controls restart it (a saved run has none)
     refused: str  # why the last restart was refused, or ''
 
@@ -80,37 +80,37 @@ class RestartEvent(messages.Event):
 
 
 # --- simulation side ------------------------------------------------------------------
-def shown_model(p: Params, model: str) -> mujoco.MjModel:
-    """The variant's scene (lights, cameras) around the model of ``p``, device included."""
-    return compile_spec(variants.get(model).spec(p, scene=True))
+def shown_model(induction: Induction) -> mujoco.MjModel:
+    """The variant's scene (lights, cameras) around the induction's model, device included."""
+    return compile_spec(induction.variant.spec(induction.params, scene=True))
 
 
 class InductionSim(plugin.SimPlugin):
     """Steps (or replays) the induction and shows it; consumes Studio's StepEvent, so no
     other stepper runs."""
 
-    def __init__(self, p: Params, scenario: str, model: str, compression_h_per_s: float,
+    def __init__(self, induction: Induction, compression_h_per_s: float,
                  run: Trajectory | None = None):
-        self.params, self.scenario, self.model, self.run = p, scenario, model, run
+        self.induction, self.run = induction, run
         self.compression_h_per_s = compression_h_per_s
         self.player: Player | None = None
         self.refused = ""
         self._tick = time.perf_counter()
 
-    def _start(self, p: Params) -> None:
-        """(Re)start the run of ``p``: a new model for the viewer, the run from 0."""
-        shown = shown_model(p, self.model)
-        source = Saved(self.run) if self.run is not None else Live(p, self.scenario, self.model, shown)
+    def _start(self, induction: Induction) -> None:
+        """(Re)start the run of ``induction``: a new model for the viewer, the run from 0."""
+        shown = shown_model(induction)
+        source = Saved(self.run) if self.run is not None else Live(induction, shown)
         playing = self.player is not None and (self.player.playing or self.player.finished)
         if self.player is not None:
             self.player.source.close()
-        self.params, self.player = p, Player(source, self.compression_h_per_s)
+        self.induction, self.player = induction, Player(source, self.compression_h_per_s)
         self.player.play(playing)
         self.handle.set_model(shown)
 
     @messages.handler
     def on_load_model(self, _: messages.LoadModelEvent) -> bool:
-        self._start(self.params)
+        self._start(self.induction)
         return True
 
     @messages.handler
@@ -124,7 +124,7 @@ class InductionSim(plugin.SimPlugin):
             event.data.time = player.shown_s
             self.handle.send_to_viewer(InductionSnapshot(
                 player.history.view(), player.shown_s, player.playing,
-                player.compression_h_per_s, player.status(), self.params, self.model,
+                player.compression_h_per_s, player.status(), self.induction,
                 self.run is None, self.refused))
         time.sleep(max(0.001, FRAME_S - (time.perf_counter() - now)))
         return True
@@ -150,7 +150,7 @@ class InductionSim(plugin.SimPlugin):
         if self.run is not None:
             return  # a saved run is shown as it was
         try:
-            self._start(self.params.replace(**dict(event.changes)))
+            self._start(self.induction.with_params(**dict(event.changes)))
         except ParameterError as exc:
             self.refused = one_line(exc, 200)
         except Exception as exc:  # MuJoCo cannot compile it: the run shown goes on
@@ -190,7 +190,7 @@ class Panel(plugin.ViewerPlugin):
         self.snap: InductionSnapshot | None = None
         self.edits: dict[str, Any] = {}  # the controls' values, sent on release
         self.cutaway = False
-        self._edited_params: Params | None = None
+        self._edited: Induction | None = None
         self._overlay: Overlay | None = None
         self._camera_set = False
         self._seeking: float | None = None
@@ -210,14 +210,15 @@ class Panel(plugin.ViewerPlugin):
     @messages.handler
     def on_snapshot(self, snap: InductionSnapshot) -> None:
         self.snap = snap
-        if snap.params is not self._edited_params:  # a new run: the controls show its values
-            self._edited_params = snap.params
-            self.edits = {s.name: getattr(snap.params, s.name) for s in sliders(snap.params)}
+        p = snap.induction.params
+        if snap.induction is not self._edited:  # a new run: the controls show its values
+            self._edited = snap.induction
+            self.edits = {s.name: getattr(p, s.name) for s in sliders(p)}
         if not self._camera_set:  # once: a restart keeps the view the user chose
-            aim(self.viewer.camera, snap.params)
+            aim(self.viewer.camera, p)
             self._camera_set = True
         if self._overlay is None:
-            self._overlay = Overlay(self.viewer.model, snap.params, snap.model)
+            self._overlay = Overlay(self.viewer.model, p, snap.induction.model)
 
     @messages.handler
     def on_update(self, _: messages.UpdateEvent) -> None:
@@ -227,7 +228,7 @@ class Panel(plugin.ViewerPlugin):
             self.autoplay = False
             self.viewer.send_to_sim(PlayEvent(True))
         if self._overlay is not None:
-            self._overlay.draw(self.viewer, self.snap.params, self.cutaway)
+            self._overlay.draw(self.viewer, self.snap.induction.params, self.cutaway)
 
     @messages.handler
     def on_build_gui(self, _: messages.BuildGuiEvent) -> None:
@@ -258,7 +259,8 @@ class Panel(plugin.ViewerPlugin):
         t = snap.shown_s
         dilation = float(np.interp(t, h["time_s"], h["dilation_cm"]))
         effacement = float(np.interp(t, h["time_s"], h["effacement_cm"]))
-        imgui.TextUnformatted(f"{snap.model} model, {snap.params.device}, {snap.params.tissue_law}")
+        p = snap.induction.params
+        imgui.TextUnformatted(f"{snap.induction.model} model, {p.device}, {p.tissue_law}")
         imgui.TextUnformatted(f"time {hours_minutes(t)} h:mm   dilation {dilation:.2f} cm   "
                               f"effacement {effacement:.2f} cm")
         imgui.TextWrapped(snap.status)
@@ -285,7 +287,7 @@ class Panel(plugin.ViewerPlugin):
             self._seeking = None
 
     def _device_gui(self, snap: InductionSnapshot) -> None:
-        for slider in sliders(snap.params):
+        for slider in sliders(snap.induction.params):
             value = self.edits[slider.name]
             choices = list(PARAMS[slider.name].bounds.choices)
             if choices:
