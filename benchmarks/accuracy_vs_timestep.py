@@ -13,19 +13,20 @@ import numpy as np
 
 from cervixmj import reference, simulate
 from cervixmj.control import SCENARIOS
+from cervixmj.induction import Induction
 from cervixmj.params import defaults
 
 TIMESTEPS_S = (2.0, 5.0, 10.0, 20.0, 30.0)
 
 
 def main() -> None:
-    refs = {s: reference.solve(defaults("quarter"), s) for s in SCENARIOS}
+    refs = {s: reference.solve(Induction(defaults("quarter"), s)) for s in SCENARIOS}
     print("| timestep [s] | scenario | max abs dilation diff [cm] | end time diff [%] "
           "| max K diff [%] | closure error [cm] | loop wall time [s] |")
     print("|---|---|---|---|---|---|---|")
     for dt in TIMESTEPS_S:
         for s in SCENARIOS:
-            e, r = simulate(defaults("quarter").replace(timestep_s=dt), s), refs[s]
+            e, r = simulate(Induction(defaults("quarter").replace(timestep_s=dt), s)), refs[s]
             dil = np.abs(e["dilation_cm"] - np.interp(e["time_s"], r["time_s"], r["dilation_cm"]))
             end = 100 * (e.summary["end_time_h"] / r.summary["end_time_h"] - 1)
             key = "max_k2_N_per_m" if s == "slide" else "max_k1_Nm_per_rad"

@@ -21,19 +21,18 @@ import argparse
 import json
 import statistics
 
-from turns import THIS_TREE, in_turns
+from turns import THIS_TREE, in_turns, simulate, solve_reference
 
 
 def cases() -> dict:
     """name -> (callable giving a run) for every case; the same calls work on older trees."""
-    from cervixmj import reference, simulate
     from cervixmj.params import defaults
 
     q = defaults("quarter").replace(max_time_h=7.0)
     out = {}
     for scenario in ("pin", "slide", "both"):
         out[f"quarter {scenario} MuJoCo"] = lambda s=scenario: simulate(q, s)
-        out[f"quarter {scenario} reference"] = lambda s=scenario: reference.solve(q, s)
+        out[f"quarter {scenario} reference"] = lambda s=scenario: solve_reference(q, s)
     for fill in (30.0, 80.0):
         f = defaults("full").replace(balloon_fill_ml=fill)
         out[f"full {fill:g} mL"] = lambda f=f: simulate(f, "pin", "full")

@@ -14,6 +14,7 @@ import argparse
 import statistics
 
 from cervixmj import simulate
+from cervixmj.induction import Induction
 from cervixmj.laws.rate_feedback import PerArm
 from cervixmj.params import defaults
 
@@ -34,7 +35,7 @@ def main() -> None:
         for _ in range(args.repeats):
             for scalar in (True, False):
                 PerArm.scalar_path = scalar
-                times[scalar].append(simulate(p, scenario, model).summary["wall_time_s"])
+                times[scalar].append(simulate(Induction(p, scenario, model)).summary["wall_time_s"])
         PerArm.scalar_path = True
         s, v = statistics.median(times[True]), statistics.median(times[False])
         print(f"| {name} | {s * 1e3:.1f} | {v * 1e3:.1f} | {v / s:.2f} |")

@@ -39,6 +39,7 @@ import numpy as np
 
 import cervixmj
 from cervixmj import phantom, variants
+from cervixmj.induction import Induction
 from cervixmj.outputs import read_csv
 from cervixmj.phantom import bench, protocol, realtime
 from cervixmj.phantom.runs import every_step
@@ -64,13 +65,13 @@ def physics_only(p: cervixmj.Params) -> tuple[float, np.ndarray]:
 
 
 def simulator_loop(p: cervixmj.Params) -> tuple[float, np.ndarray]:
-    _, pacing = realtime.run_realtime(p, "pin", "full", paced=False)
+    _, pacing = realtime.run_realtime(Induction(p, "pin", "full"), paced=False)
     return pacing.real_time_factor, pacing.step_s
 
 
 def controller_calls(p: cervixmj.Params) -> tuple[float, np.ndarray]:
     """The bench driven in-process (no wire): only the controller's calls are timed."""
-    hw, c = bench.Hardware(p), bench.PredictiveController(p, "pin", "full")
+    hw, c = bench.Hardware(p), bench.PredictiveController(Induction(p, "pin", "full"))
     steps = round(p.max_time_h * 3600.0 / hw.period_s)
     lat = np.empty(steps)
     for i in range(steps):
@@ -92,7 +93,7 @@ def bench_over_tcp(duration_s: float, window_s: float) -> tuple[float, np.ndarra
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT)
     port = int(proc.stdout.readline().rsplit(":", 1)[1])
     fast = phantom.accelerate(cervixmj.load_params(model="full", assignments=["device=tip"]), duration_s)
-    window = Window(bench.PredictiveController(fast, "pin", "full"), window_s)
+    window = Window(bench.PredictiveController(Induction(fast, "pin", "full")), window_s)
     with protocol.SocketLink.connect(port) as link:
         protocol.drive(link, window, on_state=window.tick)
     proc.communicate(timeout=60)
@@ -140,12 +141,13 @@ def accuracy(durations: list[float]) -> None:
     print("|---|---|---|---|---|")
     for d in durations:
         fast = phantom.accelerate(cervixmj.load_params(model="full", assignments=["device=tip"]), d)
-        sim = cervixmj.simulate(every_step(fast), "pin", "full")
+        sim = cervixmj.simulate(Induction(every_step(fast), "pin", "full"))
         sim_end = sim.summary["end_time_h"] * 3600.0
         for name, rate in (("PredictiveController", 100.0), ("PredictiveController", 1000.0),
                            ("PhantomController (explicit)", 1000.0)):
-            c = (bench.PredictiveController(fast, "pin", "full", rate) if name.startswith("Pred")
-                 else phantom.PhantomController(fast, "pin", "full", rate))
+            induction = Induction(fast, "pin", "full")
+            c = (bench.PredictiveController(induction, rate) if name.startswith("Pred")
+                 else phantom.PhantomController(induction, rate))
             summary, t, dil = session(fast, c, round(1000.0 / rate))
             span = t <= sim["time_s"][-1]
             dep = 100.0 * np.abs(dil[span] - np.interp(t[span], sim["time_s"], sim["dilation_cm"])).max()

@@ -28,10 +28,10 @@ import time
 from pathlib import Path
 
 import mediapy  # noqa: F401  (imported before any timing: render.write imports it)
-from turns import THIS_TREE, in_turns
+from turns import THIS_TREE, in_turns, simulate
 
 import cervixmj  # noqa: F401  (sets MUJOCO_GL=egl before mujoco loads)
-from cervixmj import render, simulate
+from cervixmj import render
 from cervixmj.params import defaults
 
 CURRENT = hasattr(render, "Workers")  # False when run against an older tree

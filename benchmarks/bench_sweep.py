@@ -16,6 +16,7 @@ import numpy as np
 
 from cervixmj import simulate
 from cervixmj.batch import simulate_many
+from cervixmj.induction import Induction
 from cervixmj.params import defaults
 
 
@@ -26,13 +27,13 @@ def main() -> None:
     args = ap.parse_args()
     tractions = np.linspace(4.5, 5.3, args.n)
     params = [defaults("full").replace(max_time_h=7.0, traction_total_N=float(f)) for f in tractions]
-    simulate(params[0], "pin", "full")  # warm-up
+    simulate(Induction(params[0], "pin", "full"))  # warm-up
     tic = time.perf_counter()
     for p in params[: args.loop]:
-        simulate(p, "pin", "full")
+        simulate(Induction(p, "pin", "full"))
     loop_rate = args.loop / (time.perf_counter() - tic) * 60.0
     tic = time.perf_counter()
-    results = simulate_many(params, "pin", "full")
+    results = simulate_many([Induction(p, "pin", "full") for p in params])
     batch_rate = args.n / (time.perf_counter() - tic) * 60.0
     failed = sum(isinstance(r, Exception) for r in results)
     print(f"full model, 30 mL balloon, 7 h max: plain loop {loop_rate:6.0f} inductions/min "

@@ -10,6 +10,7 @@ max K1, and the loop's wall time. docs/full-model.md quotes this output.
 from __future__ import annotations
 
 from cervixmj import simulate
+from cervixmj.induction import Induction
 from cervixmj.params import defaults
 
 
@@ -19,7 +20,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     previous = None
     for dt in (20.0, 10.0, 5.0, 2.5):
-        s = simulate(defaults("full").replace(timestep_s=dt), "pin", "full").summary
+        s = simulate(Induction(defaults("full").replace(timestep_s=dt), "pin", "full")).summary
         t = s["expulsion_time_h"]
         change = "" if previous is None else f"{100 * (t / previous - 1):+.2f}"
         print(f"| {dt:g} | {t:.3f} | {change} | {s['dilation_at_expulsion_cm']:.3f} | "

@@ -42,3 +42,30 @@ def in_turns(rev: str, script: str, arguments: Callable[[bool], list[str]], roun
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
                            check=True, capture_output=True)
     return got
+
+
+# --- the same call on either tree ----------------------------------------------------------
+# The scripts that measure a revision in turns run it on that revision's cervixmj too, which
+# may be older than the Induction (cervixmj/induction.py): these two call whichever API the
+# tree on the path has.
+
+def simulate(p, scenario: str = "pin", model: str = "quarter"):
+    """``cervixmj.simulate`` of parameter set ``p`` in ``scenario`` on ``model``."""
+    import cervixmj
+
+    try:
+        from cervixmj.induction import Induction
+    except ImportError:  # a tree before the Induction: the three apart
+        return cervixmj.simulate(p, scenario, model)
+    return cervixmj.simulate(Induction(p, scenario, model))
+
+
+def solve_reference(p, scenario: str = "pin"):
+    """``cervixmj.reference.solve`` of the quarter model's parameter set ``p`` in ``scenario``."""
+    from cervixmj import reference
+
+    try:
+        from cervixmj.induction import Induction
+    except ImportError:
+        return reference.solve(p, scenario)
+    return reference.solve(Induction(p, scenario))

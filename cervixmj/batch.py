@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 
 from cervixmj.engine import Batched
 from cervixmj.induction import Induction, common
+from cervixmj.params import Params
 from cervixmj.simulation import run, structure_key
 from cervixmj.trajectory import Trajectory
 
@@ -23,13 +24,12 @@ from cervixmj.trajectory import Trajectory
 MAX_BATCH_STEPS = 4_000_000
 
 
-def _by_log_size(idx: list[int], inductions: Sequence[Induction]) -> list[list[int]]:
+def _by_log_size(idx: list[int], params: Sequence[Params]) -> list[list[int]]:
     """Consecutive parts of ``idx`` whose batch log stays within MAX_BATCH_STEPS."""
     parts: list[list[int]] = [[]]
     longest = 0
     for i in idx:
-        p = inductions[i].params
-        steps = p.max_time_h * 3600.0 / p.timestep_s + 1
+        steps = params[i].max_time_h * 3600.0 / params[i].timestep_s + 1
         if parts[-1] and (len(parts[-1]) + 1) * max(longest, steps) > MAX_BATCH_STEPS:
             parts.append([])
             longest = 0
@@ -47,11 +47,12 @@ def simulate_many(inductions: Sequence[Induction], nthread: int = 0,
         return []
     common(inductions)
     out: list[Trajectory | Exception | None] = [None] * len(inductions)
+    params = [induction.params for induction in inductions]
     groups: dict[tuple, list[int]] = {}
     for i, induction in enumerate(inductions):
         groups.setdefault(structure_key(induction.params, induction.model), []).append(i)
     finished = 0
-    for idx in (part for group in groups.values() for part in _by_log_size(group, inductions)):
+    for idx in (part for group in groups.values() for part in _by_log_size(group, params)):
         def report(k: int, offset: int = finished) -> None:
             if progress is not None:
                 progress(offset + k)

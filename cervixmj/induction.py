@@ -38,9 +38,7 @@ class Induction:
             raise TypeError(f"Induction(params=...): a Params, not {type(self.params).__name__}")
         if self.model is None:
             object.__setattr__(self, "model", self.params.variant)
-        if not isinstance(self.model, str) or self.model not in variants.REGISTRY:
-            raise ParameterError(f"model {self.model!r}: must be one of "
-                                 f"{', '.join(repr(m) for m in variants.REGISTRY)}")
+        _check_model(self.model)
         if not isinstance(self.scenario, str) or self.scenario not in control.SCENARIOS:
             raise ParameterError(f"scenario {self.scenario!r}: must be one of "
                                  f"{', '.join(control.SCENARIOS)}")
@@ -62,9 +60,7 @@ class Induction:
         """The induction of ``model``'s defaults, then ``config`` (a TOML file or a mapping),
         ``assignments`` (``name=value``, as ``--set``) and ``overrides``: a set made by
         ``cervixmj.params.load`` for ``model``."""
-        if not isinstance(model, str) or model not in variants.REGISTRY:
-            raise ParameterError(f"model {model!r}: must be one of "
-                                 f"{', '.join(repr(m) for m in variants.REGISTRY)}")
+        _check_model(model)
         return cls(params_mod.load(config, assignments, overrides, model=model), scenario, model)
 
     def with_params(self, **changes: Any) -> Induction:
@@ -74,6 +70,12 @@ class Induction:
     def check_builds(self) -> None:
         """ParameterError if MuJoCo cannot compile its model (``variants.check_builds``)."""
         variants.check_builds(self.params, self.model)
+
+
+def _check_model(model: object) -> None:
+    if not isinstance(model, str) or model not in variants.REGISTRY:
+        raise ParameterError(f"model {model!r}: must be one of "
+                             f"{', '.join(repr(m) for m in variants.REGISTRY)}")
 
 
 def common(inductions: Iterable[Induction]) -> tuple[str, str]:

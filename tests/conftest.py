@@ -6,6 +6,7 @@ import pytest
 
 from cervixmj import reference, simulate
 from cervixmj.control import SCENARIOS
+from cervixmj.induction import Induction
 from cervixmj.params import defaults
 
 
@@ -13,4 +14,4 @@ from cervixmj.params import defaults
 def default_runs():
     """{scenario: (mujoco Trajectory, reference Trajectory)} on the paper's defaults."""
     p = defaults("quarter")
-    return {s: (simulate(p, s), reference.solve(p, s)) for s in SCENARIOS}
+    return {s: (simulate(Induction(p, s)), reference.solve(Induction(p, s))) for s in SCENARIOS}

@@ -7,6 +7,7 @@ import sys
 import numpy as np
 
 from cervixmj.cli import main
+from cervixmj.induction import Induction
 from cervixmj.outputs import read_csv
 
 REQUIRED_COLUMNS = ["time_s", "dilation_cm", "effacement_cm", "dilation_rate_cm_per_h",
@@ -64,7 +65,7 @@ def test_a_run_folder_reads_back_as_the_run_that_wrote_it(tmp_path):
     from cervixmj.params import defaults
 
     p = defaults("full").replace(balloon_fill_ml=25.0, max_time_h=2.0)
-    run = simulate(p, "both", "full")
+    run = simulate(Induction(p, "both", "full"))
     back = load_run(write_run(run, tmp_path / "run"))
     assert back.params == p  # every parameter, device and law included
     assert (back.model, back.scenario, back.device, back.law) == ("full", "both", "rigid_balloon",

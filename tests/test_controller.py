@@ -7,6 +7,7 @@ import pytest
 
 from cervixmj import control, simulate, variants
 from cervixmj.engine import Single, Springs
+from cervixmj.induction import Induction
 from cervixmj.laws import Observation, rate_feedback
 from cervixmj.laws.rate_feedback import C, PerArm
 from cervixmj.model import Arm
@@ -84,7 +85,7 @@ def test_naive_explicit_law_fails_to_track(dt):
 
 @pytest.mark.parametrize("dt", [2.0, 10.0, 30.0])
 def test_implicit_law_tracks_at_every_timestep(dt):
-    engine = simulate(defaults("quarter").replace(timestep_s=dt), "pin")
+    engine = simulate(Induction(defaults("quarter").replace(timestep_s=dt), "pin"))
     t = engine["time_s"]
     mid = (t > 3600) & (t < engine.summary["end_time_h"] * 3600 - 3600)
     err = engine["dilation_rate_cm_per_h"][mid] - engine["desired_rate_cm_per_h"][mid]
@@ -169,9 +170,9 @@ def test_scalar_path_is_the_vectorised_law_bit_for_bit(monkeypatch, model, chang
     """One induction's law runs in plain floats; it must be the same arithmetic as the
     batch's arrays, not an approximation of it."""
     p = defaults(model).replace(**changes)
-    fast = simulate(p, "both", model)
+    fast = simulate(Induction(p, "both", model))
     monkeypatch.setattr(PerArm, "scalar_path", False)
-    slow = simulate(p, "both", model)
+    slow = simulate(Induction(p, "both", model))
     for name in fast.columns:
         assert np.array_equal(fast[name], slow[name]), name
     assert fast.summary["max_k1_Nm_per_rad"] == slow.summary["max_k1_Nm_per_rad"]
@@ -182,7 +183,7 @@ def test_one_mujoco_step_per_step_on_the_quarter_model():
     """The law is solved inside MuJoCo's step: a step is taken again only where an arm's
     clamp flips or the linearisation is off (issue: at most 1.05 steps a step)."""
     for scenario in ("pin", "slide", "both"):
-        run = simulate(defaults("quarter"), scenario)
+        run = simulate(Induction(defaults("quarter"), scenario))
         assert run.summary["controller_probes_per_step"] <= 1.05, scenario
 
 
@@ -190,8 +191,8 @@ def test_the_shared_controller_is_the_per_arm_one_when_the_arms_move_alike():
     """Tip load: the four arms are alike, so one e on their mean rate is each arm's own e;
     the shared law (secant iterations, a step again per iterate) must find the same run."""
     p = defaults("full").replace(device="tip", max_time_h=4.0)
-    per_arm = simulate(p, "pin", "full")
-    shared = simulate(p.replace(controller="shared"), "pin", "full")
+    per_arm = simulate(Induction(p, "pin", "full"))
+    shared = simulate(Induction(p.replace(controller="shared"), "pin", "full"))
     np.testing.assert_allclose(shared["dilation_cm"], per_arm["dilation_cm"], atol=1e-4)
     np.testing.assert_allclose(shared["k1_Nm_per_rad"], per_arm["k1_Nm_per_rad"],
                                atol=2e-3 * per_arm["k1_Nm_per_rad"].max())

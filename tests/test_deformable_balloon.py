@@ -8,6 +8,7 @@ import pytest
 
 from cervixmj import simulate, variants
 from cervixmj.devices import deformable_balloon as db
+from cervixmj.induction import Induction
 from cervixmj.parameter import ParameterError
 from cervixmj.params import defaults
 
@@ -58,7 +59,7 @@ def test_volume_polynomial_holds_the_spheroid_volume():
 def inductions():
     """Whole inductions on the defaults (rate feedback, 0.5 kg, 10 s steps split near the os)
     of 30, 60 and 80 mL balloons, each again at 5 s: {fill: (10 s run, 5 s run)}."""
-    return {fill: tuple(simulate(params(balloon_fill_ml=fill, timestep_s=h), "pin", "full")
+    return {fill: tuple(simulate(Induction(params(balloon_fill_ml=fill, timestep_s=h), "pin", "full"))
                         for h in (10.0, 5.0)) for fill in (30.0, 60.0, 80.0)}
 
 

@@ -22,6 +22,7 @@ from cervixmj import simulate, variants
 from cervixmj.batch import simulate_many
 from cervixmj.cli import main
 from cervixmj.devices import rigid_balloon
+from cervixmj.induction import Induction
 from cervixmj.params import defaults, load
 
 
@@ -52,9 +53,10 @@ def test_a_run_that_leaves_its_bounds_fails_with_exit_1_and_the_cause(tmp_path, 
 
 def test_the_suggested_timestep_holds_the_loop(tmp_path):
     with pytest.raises(RuntimeError) as info:
-        simulate(defaults("quarter").replace(pin_damping=0.01, max_time_h=0.5), "slide")
+        simulate(Induction(defaults("quarter").replace(pin_damping=0.01, max_time_h=0.5), "slide"))
     h = float(re.search(r"timestep_s <= ([0-9.e+-]+[0-9])", str(info.value)).group(1))
-    run = simulate(defaults("quarter").replace(pin_damping=0.01, max_time_h=0.5, timestep_s=h), "slide")
+    run = simulate(Induction(defaults("quarter").replace(pin_damping=0.01, max_time_h=0.5, timestep_s=h),
+                             "slide"))
     assert run.summary["max_closure_error_cm"] < 0.01 * 2.25
 
 
@@ -83,7 +85,7 @@ def test_a_point_that_cannot_be_built_fails_alone():
 
     params = [defaults("full").replace(balloon_fill_ml=v, max_time_h=1.0) for v in (20.0, 40.0, 30.0)]
     with variants.REGISTRY.swapped(dataclasses.replace(full, customize=customize)):
-        out = simulate_many(params, "pin", "full")
+        out = simulate_many([Induction(p, "pin", "full") for p in params])
     assert isinstance(out[1], RuntimeError) and "could not be built" in str(out[1])
     assert out[0].summary["end_reason"] == out[2].summary["end_reason"] == "max_time"
 
@@ -192,8 +194,8 @@ def test_mujoco_warnings_go_to_the_run_not_the_working_folder(tmp_path, monkeypa
     monkeypatch.chdir(tmp_path)
     with pytest.raises(RuntimeError, match="MuJoCo: Nan, Inf or huge value"):
         # (with an armature, or a 10 s step, the loop-closure check stops the run first)
-        simulate(defaults("quarter").replace(pin_damping=1e-9, armature_time_s=0.0, timestep_s=60.0,
-                                             max_time_h=0.5), "slide")
+        simulate(Induction(defaults("quarter").replace(pin_damping=1e-9, armature_time_s=0.0,
+                                                       timestep_s=60.0, max_time_h=0.5), "slide"))
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
 
 
@@ -225,9 +227,9 @@ def test_a_run_folder_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
     from cervixmj import outputs
 
     out = tmp_path / "run"
-    outputs.write_run(simulate(defaults("quarter").replace(max_time_h=1.0), "pin"), out)
+    outputs.write_run(simulate(Induction(defaults("quarter").replace(max_time_h=1.0), "pin")), out)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    second = simulate(defaults("quarter").replace(max_time_h=2.0), "pin")
+    second = simulate(Induction(defaults("quarter").replace(max_time_h=2.0), "pin"))
     real = outputs.csv_text
     calls = []
 
@@ -279,7 +281,7 @@ def test_every_range_extreme_finishes_bounded_or_fails_in_one_line(model):
             outcomes[(name, value)] = "refused"
             continue
         try:
-            run = simulate(p, "both", model)
+            run = simulate(Induction(p, "both", model))
         except RuntimeError as exc:
             assert "\n" not in str(exc), (name, value)
             outcomes[(name, value)] = "failed"
@@ -347,7 +349,8 @@ def test_odd_schedule_files(tmp_path, capsys):
     arms = ",".join(f"k1_Nm_per_rad_arm{k}" for k in range(4))
     k1_only.write_text(f"time_s,k1_Nm_per_rad,k2_N_per_m,{arms}\n0,0.05,0,0.05,0.05,0.05,0.05\n")
     p = defaults("full").replace(tissue_law="schedule", schedule_file=str(k1_only), max_time_h=0.3)
-    assert simulate(p, "pin", "full").summary["end_reason"] == "max_time"  # K2 from the plain column
+    # K2 from the plain column
+    assert simulate(Induction(p, "pin", "full")).summary["end_reason"] == "max_time"
     bom = tmp_path / "bom.csv"
     bom.write_text("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n", encoding="utf-8-sig")
     assert defaults("quarter").replace(tissue_law="schedule", schedule_file=str(bom)).schedule_file
@@ -406,7 +409,7 @@ def test_odd_run_folders_are_refused(tmp_path, capsys):
     from cervixmj import outputs
 
     good = tmp_path / "good"
-    outputs.write_run(simulate(defaults("full").replace(max_time_h=0.5), "pin", "full"), good)
+    outputs.write_run(simulate(Induction(defaults("full").replace(max_time_h=0.5), "pin", "full")), good)
     cases = {}
     for name, damage in {
             "only_summary": lambda d: (d / "trajectory.csv").unlink(),
@@ -449,7 +452,7 @@ def test_balloon_tables_names_links_and_empty_recordings(tmp_path, capsys):
 def test_an_output_name_of_255_bytes_and_a_linked_folder_work(tmp_path):
     from cervixmj import outputs
 
-    run = simulate(defaults("quarter").replace(max_time_h=0.5), "pin")
+    run = simulate(Induction(defaults("quarter").replace(max_time_h=0.5), "pin"))
     assert outputs.write_run(run, tmp_path / ("b" * 255)).is_dir()
     (tmp_path / "real").mkdir()
     (tmp_path / "link").symlink_to(tmp_path / "real")
@@ -476,7 +479,7 @@ def test_a_balloon_leaving_through_a_lumen_narrower_than_itself_is_an_error():
     """The check behind "it went through the cervix wall": a real run's end, its lumen made
     3.37 cm (what a 10 kg pull once gave on 1 mm rims)."""
     p = defaults("full").replace(max_time_h=6.0)
-    run = simulate(p, "pin", "full")
+    run = simulate(Induction(p, "pin", "full"))
     binding = rigid_balloon.BalloonBinding(variants.get("full").build(p))
     assert binding.verify(p, run.columns, run.summary) is None
     narrow = {**run.columns}
@@ -516,7 +519,7 @@ def test_reproduce_needs_the_papers_law(tmp_path, capsys):
 
 
 def test_a_run_shorter_than_one_step_takes_one_step(tmp_path):
-    run = simulate(defaults("quarter").replace(max_time_h=1e-15), "pin")
+    run = simulate(Induction(defaults("quarter").replace(max_time_h=1e-15), "pin"))
     assert len(run["time_s"]) >= 2
 
 

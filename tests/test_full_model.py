@@ -9,6 +9,7 @@ import pytest
 from cervixmj import kinematics, reference, simulate, variants
 from cervixmj.cli import main
 from cervixmj.devices import rigid_balloon
+from cervixmj.induction import Induction
 from cervixmj.outputs import read_csv
 from cervixmj.params import defaults
 
@@ -24,11 +25,11 @@ def os_lumen_cm(dilation_cm: float, p=None) -> float:
 
 @pytest.fixture(scope="module")
 def full_default():
-    return simulate(defaults("full"), "pin", "full")
+    return simulate(Induction(defaults("full"), "pin", "full"))
 
 
 def run(**changes):
-    return simulate(defaults("full").replace(**changes), "pin", "full")
+    return simulate(Induction(defaults("full").replace(**changes), "pin", "full"))
 
 
 def mid(traj):
@@ -92,8 +93,8 @@ def test_variants_are_built_from_parameters():
 
 def test_tip_traction_reproduces_the_quarter_model():
     p = defaults("full").replace(device="tip", max_time_h=7.0)
-    full = simulate(p, "both", "full")
-    ref = reference.solve(p, "both")
+    full = simulate(Induction(p, "both", "full"))
+    ref = reference.solve(Induction(defaults("quarter").replace(max_time_h=7.0), "both"))
     for k in ARMS:
         dil = np.interp(full["time_s"], ref["time_s"], ref["dilation_cm"])
         assert np.abs(full[f"dilation_cm_arm{k}"] - dil).max() <= 0.02
@@ -152,7 +153,7 @@ def test_30ml_balloon_is_expelled_near_its_diameter_in_clinical_range(full_defau
 def test_30ml_balloon_leaves_when_the_reference_lumen_reaches_its_diameter(full_default):
     """The quarter reference's time to a 3.86 cm opening is when a rigid 30 mL sphere must
     pass (the arms open at the paper's rate until then); within 1 %."""
-    ref = reference.solve(defaults("quarter").replace(max_time_h=10.0), "pin")
+    ref = reference.solve(Induction(defaults("quarter").replace(max_time_h=10.0), "pin"))
     diameter_cm = (6 * 30 / np.pi) ** (1 / 3)
     t_ref_h = np.interp(diameter_cm, ref["dilation_cm"], ref["time_s"]) / 3600
     assert full_default.summary["expulsion_time_h"] == pytest.approx(t_ref_h, rel=0.01)

@@ -9,6 +9,7 @@ from test_full_model import os_lumen_cm
 
 from cervixmj import simulate
 from cervixmj.cli import main
+from cervixmj.induction import Induction
 from cervixmj.outputs import write_run
 from cervixmj.params import defaults
 
@@ -16,10 +17,10 @@ from cervixmj.params import defaults
 def replay(model: str, scenario: str, folder, **changes):
     """A run, written out, and the same parameters replaying its trajectory.csv's springs."""
     p = defaults(model).replace(**changes)
-    run = simulate(p, scenario, model)
+    run = simulate(Induction(p, scenario, model))
     write_run(run, folder)
-    again = simulate(p.replace(tissue_law="schedule", schedule_file=str(folder / "trajectory.csv")),
-                     scenario, model)
+    again = simulate(Induction(p.replace(tissue_law="schedule",
+                                         schedule_file=str(folder / "trajectory.csv")), scenario, model))
     err = np.abs(again["dilation_cm"] - np.interp(again["time_s"], run["time_s"], run["dilation_cm"]))
     return run, again, err
 
@@ -72,7 +73,7 @@ def test_a_constant_spring_holds_the_quasi_static_balance(tmp_path):
     csv = tmp_path / "k.csv"
     csv.write_text("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n")
     p = defaults("quarter").replace(tissue_law="schedule", schedule_file=str(csv), max_time_h=3.0)
-    theta = simulate(p, "pin")["theta_R1_rad"][-1]
+    theta = simulate(Induction(p, "pin"))["theta_R1_rad"][-1]
     drive = (p.arm_traction_N + p.arm_mass_kg * p.gravity_m_per_s2 / 2) * p.wall_thickness_m
     assert drive * np.cos(theta) == pytest.approx(0.05 * theta, rel=1e-3)
 
@@ -117,7 +118,7 @@ def paper_tissue_csv():
 
 def test_a_sweep_varies_the_tissue_law(tmp_path):
     source = tmp_path / "source"
-    write_run(simulate(defaults("quarter").replace(max_time_h=2.0), "pin"), source)
+    write_run(simulate(Induction(defaults("quarter").replace(max_time_h=2.0), "pin")), source)
     cfg = tmp_path / "sweep.toml"
     cfg.write_text(f'model = "quarter"\n[base]\nmax_time_h = 2.0\nschedule_file = '
                    f'{json.dumps(str(source / "trajectory.csv"))}\n'
@@ -153,7 +154,7 @@ def test_under_the_papers_tissue_a_heavier_pull_expels_earlier():
     """The schedule law's default is the paper's tissue: every balloon meets the same K1(t),
     so the pull decides when it leaves (under rate feedback it hardly does)."""
     base = defaults("full").replace(tissue_law="schedule")
-    runs = [simulate(base.replace(traction_total_N=kg * 9.81), "pin", "full").summary
+    runs = [simulate(Induction(base.replace(traction_total_N=kg * 9.81), "pin", "full")).summary
             for kg in (0.25, 0.5, 1.0)]
     assert all(s["end_reason"] == "expelled" for s in runs)
     t = [s["expulsion_time_h"] for s in runs]

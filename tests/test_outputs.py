@@ -12,13 +12,14 @@ import pyarrow as pa
 import pytest
 
 from cervixmj import outputs, sweep, variants
+from cervixmj.induction import Induction
 from cervixmj.params import defaults
 from cervixmj.simulation import simulate
 
 
 @pytest.fixture(scope="module")
 def short_run():
-    return simulate(defaults("quarter").replace(max_time_h=1.0), "pin")
+    return simulate(Induction(defaults("quarter").replace(max_time_h=1.0), "pin"))
 
 
 def _table() -> pa.Table:

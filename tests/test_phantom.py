@@ -15,6 +15,7 @@ import pytest
 import cervixmj
 from cervixmj import control, reference, variants
 from cervixmj.cli import main
+from cervixmj.induction import Induction
 from cervixmj.outputs import load_run, read_csv
 from cervixmj.parameter import ParameterError
 from cervixmj.phantom import PhantomController, accelerate, find_fastest, motors, runs, scaling, sizing
@@ -32,7 +33,7 @@ def quarter():
 @pytest.fixture(scope="module")
 def short_run(quarter):
     """The quarter model played in 2 s (2520 steps), with its clinical twin."""
-    return runs.run_accelerated(quarter, 2.0)
+    return runs.run_accelerated(Induction(quarter), 2.0)
 
 
 def test_scaled_parameters_keep_the_quasi_static_balance(quarter):
@@ -79,7 +80,7 @@ def test_quarter_accelerated_matches_the_true_inertia_reference(quarter):
         fast = accelerate(quarter, duration)
         if cut_s is not None:
             fast = fast.replace(max_time_h=cut_s / 3600.0)
-        run, ref = simulate(fast), reference.solve(fast)
+        run, ref = simulate(Induction(fast)), reference.solve(Induction(fast))
         t = run["time_s"]
         gap = np.abs(run["dilation_cm"] - np.interp(t, ref["time_s"], ref["dilation_cm"])).max()
         assert gap < 0.02, (duration, gap)
@@ -94,14 +95,14 @@ def test_departure_is_zero_against_itself_and_large_when_inertia_dominates(short
     assert same["worst"] == 0.0 and same["end_time"] == 0.0
     assert short_run.departure["worst"] < 2.0  # 2 s is faithful
     assert short_run.trajectory.summary["faithful"] is True
-    too_fast = runs.run_accelerated(quarter, 0.3, clinical=short_run.clinical)
+    too_fast = runs.run_accelerated(Induction(quarter), 0.3, clinical=short_run.clinical)
     assert too_fast.departure["worst"] > 2.0 and too_fast.departure["peak_k"] > 10.0
 
 
 def test_the_search_brackets_the_fastest_faithful_duration(quarter, tmp_path):
     """Up from the shortest D (0.252 s: 71 % off), doubling to the first faithful one, then
     bisecting (coarsely here: to a factor 1.5, three runs)."""
-    found = find_fastest(quarter, rel_tol=0.5)
+    found = find_fastest(Induction(quarter), rel_tol=0.5)
     durations = [row["duration_s"] for row in found.tried]
     assert durations[:2] == pytest.approx([0.252, 0.504]) and len(durations) == 3
     assert [row["faithful"] for row in found.tried] == [False, True, False]
@@ -116,7 +117,7 @@ def test_phantom_controller_gives_the_simulators_K(short_run):
     rate-feedback law gives the K the simulator solved for (within the law's tolerance,
     1e-6 cm/h times the gain), and efforts -K (q - q_ref) - B qdot."""
     s = short_run.series()
-    c = PhantomController(short_run.params)
+    c = PhantomController(short_run.trajectory.induction)
     assert [m.name for m in c.motors] == ["R1", "P1"]
     tol = 2e-6 * short_run.params.pin_gain
     k, effort = np.zeros_like(s.stiffness), np.zeros_like(s.effort)
@@ -132,8 +133,8 @@ def test_phantom_controller_orders_the_full_models_motors_by_arm(quarter):
     """Four arms held by the per-arm law (the tip device: no balloon, every step whole)."""
     p = cervixmj.load_params(model="full", overrides={"device": "tip"})
     fast = accelerate(p, 1.0).replace(max_time_h=0.3 / 3600.0)
-    s = motors.series(simulate(runs.every_step(fast), "pin", "full"))
-    c = PhantomController(fast, model="full")
+    s = motors.series(simulate(Induction(runs.every_step(fast), "pin", "full")))
+    c = PhantomController(Induction(fast, "pin", "full"))
     assert [m.name for m in c.motors] == ["R1_0", "P1_0", "R1_1", "P1_1", "R1_2", "P1_2", "R1_3", "P1_3"]
     for i in range(1, len(s.time_s), 7):
         qdot = s.qdot[i].copy()

@@ -23,6 +23,7 @@ import pytest
 import cervixmj
 from cervixmj import phantom
 from cervixmj.cli import main
+from cervixmj.induction import Induction
 from cervixmj.outputs import read_csv
 from cervixmj.phantom import bench, protocol, realtime
 from cervixmj.phantom.runs import every_step
@@ -52,7 +53,7 @@ def simulated():
     scaled = (*phantom.scaling.DIVIDED, *phantom.scaling.DURATIONS, *phantom.scaling.RATES)
     for name in (*scaled, "max_time_h", "timestep_s", "traction_total_N", "gravity_m_per_s2"):
         assert getattr(p, name) == getattr(fast, name), name
-    return cervixmj.simulate(every_step(p), "pin", "quarter")
+    return cervixmj.simulate(Induction(every_step(p), "pin", "quarter"))
 
 
 def _cli(*args: str) -> list[str]:
@@ -259,7 +260,7 @@ def test_bench_reproduces_the_accelerated_induction_over_tcp(tmp_path, simulated
     out = tmp_path / "bench"
     proc, first = _start_bench("--tcp", "0", "--duration-s", str(D_S), "--state-every", str(STATE_EVERY),
                                "--out", str(out))
-    controller = bench.PredictiveController(_fast(), "pin", "full", 1000 / STATE_EVERY)
+    controller = bench.PredictiveController(Induction(_fast(), "pin", "full"), 1000 / STATE_EVERY)
     with protocol.SocketLink.connect(int(first.rsplit(":", 1)[1])) as link:
         reason, code = protocol.drive(link, controller)
     rc, bench_out, err = _finish(proc)
@@ -276,7 +277,7 @@ def test_bench_reproduces_the_accelerated_induction_through_a_pseudo_terminal(tm
     proc, first = _start_bench("--serial", os.ttyname(slave), "--duration-s", str(D_S),
                                "--state-every", str(STATE_EVERY), "--out", str(out))
     assert first == f"bench on serial port {os.ttyname(slave)}"
-    controller = bench.PredictiveController(_fast(), "pin", "full", 1000 / STATE_EVERY)
+    controller = bench.PredictiveController(Induction(_fast(), "pin", "full"), 1000 / STATE_EVERY)
     held = [slave]
 
     def bench_has_the_port(seq: int, t: float) -> None:  # from now on the bench alone holds it
@@ -295,7 +296,7 @@ def test_the_explicit_law_on_measured_rates_cannot_drive_the_bench(simulated):
     read off the measured rate stalls the arms (docs/phantom-bench.md). The first 2 s of the
     induction, bench and controller stepped in one process as a session steps them."""
     p = _fast()
-    controller = phantom.PhantomController(p, "pin", "full")
+    controller = phantom.PhantomController(Induction(p, "pin", "full"))
     hw = bench.Hardware(p)
     while hw.t_s < 2.0 - 1e-9:
         q, qdot = hw.measure()
@@ -411,7 +412,7 @@ def test_a_paced_run_keeps_to_the_wall_clock_and_gives_the_unpaced_result():
     p = every_step(phantom.accelerate(cervixmj.load_params(model="quarter"), 20.0)).replace(
         max_time_h=0.5 / 3600.0)
     tic = time.perf_counter()
-    run, pacing = realtime.run_realtime(p, "pin", "quarter", speed=1.0)
+    run, pacing = realtime.run_realtime(Induction(p, "pin", "quarter"), speed=1.0)
     wall = time.perf_counter() - tic
     assert wall >= 0.5 - 2e-3  # paced: 0.5 s of simulated time takes 0.5 s at least
     report = pacing.report()
@@ -419,7 +420,7 @@ def test_a_paced_run_keeps_to_the_wall_clock_and_gives_the_unpaced_result():
     assert 0 < report["step_latency_ms_p50"] <= report["step_latency_ms_p99"] <= report["step_latency_ms_max"]
     assert report["real_time_factor_sustained"] > report["real_time_factor_achieved"] * 0.99
     assert report["real_time_factor_achieved"] <= 1.0 + 5e-3
-    plain = cervixmj.simulate(p, "pin", "quarter")
+    plain = cervixmj.simulate(Induction(p, "pin", "quarter"))
     assert np.array_equal(run["dilation_cm"], plain["dilation_cm"])
     assert run.summary["step_latency_ms_p99"] == report["step_latency_ms_p99"]
 
@@ -436,7 +437,7 @@ def test_live_streaming_needs_a_viewer_and_reaches_one():
     url = viewer.serve_grpc(grpc_port=port)
     p = every_step(phantom.accelerate(cervixmj.load_params(model="quarter"), 20.0)).replace(
         max_time_h=0.2 / 3600.0)
-    run, pacing = realtime.run_realtime(p, "pin", "quarter", speed=2.0, live_url=url)
+    run, pacing = realtime.run_realtime(Induction(p, "pin", "quarter"), speed=2.0, live_url=url)
     assert pacing.sim_s == pytest.approx(0.2) and run.summary["end_reason"] == "max_time"
 
 

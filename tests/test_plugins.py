@@ -18,6 +18,7 @@ import pytest
 
 from cervixmj import devices, laws, variants
 from cervixmj.devices import Binding, Device, Marker
+from cervixmj.induction import Induction
 from cervixmj.laws import LawRun, Observation, Passive, TissueLaw
 from cervixmj.parameter import Bounds, param
 from cervixmj.params import defaults
@@ -140,13 +141,14 @@ def test_a_toy_device_and_law_run_save_load_record_and_render(toys, tmp_path):
     assert device.name in variants.get("full").devices
     assert device.name not in variants.get("quarter").devices  # it needs the canal
     p = defaults("full").replace(device=device.name, tissue_law=law.name, max_time_h=3.0)
-    run = simulate(p, "pin", "full")
+    run = simulate(Induction(p, "pin", "full"))
     assert run.device == device.name and run.law == law.name
     np.testing.assert_array_equal(run["k1_Nm_per_rad"][1:], CreepingSpring.K1)  # after the start
     assert run["dilation_cm"][-1] > run["dilation_cm"][0]  # the sphere opened the os
     # its rest angle reached MuJoCo: the same spring about the closed os holds the arms closer
     (tmp_path / "k.csv").write_text(f"time_s,k1_Nm_per_rad,k2_N_per_m\n0,{CreepingSpring.K1},0\n")
-    fixed = simulate(p.replace(tissue_law="schedule", schedule_file=str(tmp_path / "k.csv")), "pin", "full")
+    fixed = simulate(Induction(p.replace(tissue_law="schedule", schedule_file=str(tmp_path / "k.csv")),
+                               "pin", "full"))
     assert run["theta_R1_rad"][-1] > 1.2 * fixed["theta_R1_rad"][-1] > 0.0
     assert run["toy_z_cm"][-1] < run["toy_z_cm"][0]  # and sank into it
     assert run.summary["toy_lowest_z_cm"] == run["toy_z_cm"].min()

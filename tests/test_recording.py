@@ -11,6 +11,7 @@ import pytest
 
 from cervixmj import simulate
 from cervixmj.cli import main
+from cervixmj.induction import Induction
 from cervixmj.params import defaults
 from cervixmj.recording import record
 
@@ -43,7 +44,7 @@ def induction_times(printed: str, entity: str) -> list[float]:
 @pytest.fixture(scope="module")
 def full_rrd(tmp_path_factory):
     p = defaults("full")
-    traj = simulate(p, "pin", "full")
+    traj = simulate(Induction(p, "pin", "full"))
     return record(traj, tmp_path_factory.mktemp("rrd") / "full.rrd"), traj
 
 
@@ -85,7 +86,7 @@ def test_record_refuses_a_reference_trajectory(tmp_path):
     from cervixmj import reference
 
     with pytest.raises(ValueError, match="engine trajectory"):
-        record(reference.solve(defaults("quarter").replace(max_time_h=0.5)), tmp_path / "x.rrd")
+        record(reference.solve(Induction(defaults("quarter").replace(max_time_h=0.5))), tmp_path / "x.rrd")
     assert not (tmp_path / "x.rrd").exists()
 
 

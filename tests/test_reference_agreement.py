@@ -10,6 +10,7 @@ import pytest
 
 from cervixmj import control, reference, simulate
 from cervixmj.control import SCENARIOS
+from cervixmj.induction import Induction
 from cervixmj.params import defaults
 
 DILATION_CM = 0.02
@@ -52,15 +53,16 @@ def test_defaults_agree(default_runs):
 def test_other_parameter_sets_agree(name):
     p = quarter(**OTHER_SETS[name])
     for scenario in SCENARIOS:
-        assert_agree(simulate(p, scenario), reference.solve(p, scenario), f"{name}/{scenario}")
+        induction = Induction(p, scenario)
+        assert_agree(simulate(induction), reference.solve(induction), f"{name}/{scenario}")
 
 
 def test_agreement_is_not_vacuous():
     """A damping the reference does not have must break agreement: the check can fail.
     (The feedback absorbs small errors: at B1 = 12 instead of 10 the peak K1 moves only 2 %,
     inside the tolerance; doubled, it moves 9 % and the run no longer ends in time.)"""
-    engine = simulate(quarter(pin_damping=20.0), "pin")
-    ref = reference.solve(quarter(), "pin")
+    engine = simulate(Induction(quarter(pin_damping=20.0), "pin"))
+    ref = reference.solve(Induction(quarter(), "pin"))
     with pytest.raises(AssertionError):
         assert_agree(engine, ref, "mismatched damping")
 
@@ -68,12 +70,13 @@ def test_agreement_is_not_vacuous():
 def test_reference_does_not_share_the_engines_ramp(monkeypatch):
     """The reference writes the paper's ramp itself: a wrong ramp in the engine's control
     code (here linear instead of half-cosine) changes the engine only, and agreement fails."""
-    ref = reference.solve(quarter(), "pin")
+    ref = reference.solve(Induction(quarter(), "pin"))
     monkeypatch.setattr(control, "ramp", lambda t, d: np.minimum(np.maximum(np.divide(t, d), 0.0), 1.0))
-    engine = simulate(quarter(), "pin")
+    engine = simulate(Induction(quarter(), "pin"))
     with pytest.raises(AssertionError):
         assert_agree(engine, ref, "linear ramp in the engine")
-    assert reference.solve(quarter(), "pin").summary["max_k1_Nm_per_rad"] == ref.summary["max_k1_Nm_per_rad"]
+    again = reference.solve(Induction(quarter(), "pin"))
+    assert again.summary["max_k1_Nm_per_rad"] == ref.summary["max_k1_Nm_per_rad"]
 
 
 def test_reference_matches_closed_form_free_opening():
@@ -81,7 +84,7 @@ def test_reference_matches_closed_form_free_opening():
     c = (F + m g / 2) l / B1, whose solution is theta = gd(c t) (Gudermann function)."""
     p = quarter(pin_gain=0.0, slide_gain=0.0, slide_damping=0.0, traction_ramp_s=1e-3,
                 max_time_h=0.2)
-    ref = reference.solve(p, "both")
+    ref = reference.solve(Induction(p, "both"))
     c = (p.arm_traction_N + p.arm_mass_kg * p.gravity_m_per_s2 / 2) * p.wall_thickness_m / p.pin_damping
     t = ref["time_s"]
     theta = 2 * np.arctan(np.tanh(c * t / 2))

@@ -7,6 +7,7 @@ import pytest
 
 from cervixmj import render, simulate
 from cervixmj.cli import main
+from cervixmj.induction import Induction
 from cervixmj.params import defaults
 
 
@@ -68,7 +69,7 @@ def test_overlay_text_changes(video):
 
 def test_overlay_lines_tell_time_dilation_and_balloon_state():
     p = defaults("full")
-    traj = simulate(p, "pin", "full")
+    traj = simulate(Induction(p, "pin", "full"))
     end = traj.summary["end_time_h"] * 3600
     assert render.overlay_lines(traj, 0.0)[0] == "Induction time  0:00 h:mm"
     last = render.overlay_lines(traj, end)
@@ -80,10 +81,10 @@ def test_overlay_lines_tell_time_dilation_and_balloon_state():
 @pytest.mark.parametrize("camera", ["sagittal", "oblique", "below", "cutaway"])
 def test_each_camera_and_the_quarter_model_render(camera):
     p = defaults("full")
-    traj = simulate(p.replace(max_time_h=1.0), "pin", "full")
+    traj = simulate(Induction(p.replace(max_time_h=1.0), "pin", "full"))
     frames = render.render_frames(traj, seconds=0.5, fps=4, size=(160, 120), camera_name=camera)
     assert frames.shape == (2, 120, 160, 3) and frames.std() > 5
-    q = simulate(defaults("quarter").replace(max_time_h=1.0), "pin")
+    q = simulate(Induction(defaults("quarter").replace(max_time_h=1.0), "pin"))
     quarter = render.render_frames(q, seconds=0.5, fps=4, size=(160, 120), camera_name=camera)
     assert quarter.shape == (2, 120, 160, 3) and quarter.std() > 5
 
@@ -113,7 +114,7 @@ def test_render_a_saved_run_equals_rendering_it_fresh(tmp_path):
     from cervixmj import load_run
     from cervixmj.outputs import write_run
 
-    run = simulate(defaults("full").replace(max_time_h=1.0), "pin", "full")
+    run = simulate(Induction(defaults("full").replace(max_time_h=1.0), "pin", "full"))
     back = load_run(write_run(run, tmp_path / "run"))
     kw = dict(seconds=0.5, fps=4, size=(160, 120), camera_name="cutaway")
     assert np.array_equal(render.render_frames(back, **kw), render.render_frames(run, **kw))
@@ -133,7 +134,7 @@ def test_render_refuses_a_wrong_extension_before_any_work(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def induction():
-    return simulate(defaults("full"), "pin", "full")
+    return simulate(Induction(defaults("full"), "pin", "full"))
 
 
 def drawn_mesh(fr: render.FrameRenderer, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -249,7 +250,7 @@ def test_text_from_cached_glyphs_is_pillows_own_text(size):
     from cervixmj.annotate import _font, _Texts
 
     font, texts = _font(size), _Texts()
-    lines = render.overlay_lines(simulate(defaults("quarter"), "pin", "quarter"), 1234.5) + [
+    lines = render.overlay_lines(simulate(Induction(defaults("quarter"), "pin", "quarter")), 1234.5) + [
         "Dilation  3.42 cm    Effacement  1.23 cm", "AVAWAT Ty, ffi fl (7.1%) -x_y j;q",
         "Opening 10.00 cm"]
     for text in lines + lines:

@@ -7,6 +7,7 @@ import pytest
 from cervixmj import simulate
 from cervixmj.batch import simulate_many
 from cervixmj.cli import main
+from cervixmj.induction import Induction
 from cervixmj.params import defaults
 from cervixmj.sweep import points_from_config, run
 
@@ -22,18 +23,18 @@ def same(a, b) -> bool:
 
 def test_batched_full_inductions_equal_running_each_alone():
     params = [defaults("full").replace(**pt) for pt in FULL_POINTS]
-    together = simulate_many(params, "pin", "full", nthread=2)
+    together = simulate_many([Induction(p, "pin", "full") for p in params], nthread=2)
     for p, run_ in zip(params, together):
-        assert same(run_, simulate_many([p], "pin", "full")[0])  # a batch of one
-        assert same(run_, simulate(p, "pin", "full"))  # and the single-run engine
+        assert same(run_, simulate_many([Induction(p, "pin", "full")])[0])  # a batch of one
+        assert same(run_, simulate(Induction(p, "pin", "full")))  # and the single-run engine
 
 
 def test_batched_quarter_inductions_match_single_runs():
     params = [defaults("quarter").replace(traction_total_N=f, max_time_h=3.0) for f in (3.0, 4.905, 8.0)]
-    for p, run_ in zip(params, simulate_many(params, "both", "quarter")):
-        assert same(run_, simulate_many([p], "both", "quarter")[0])
+    for p, run_ in zip(params, simulate_many([Induction(p, "both", "quarter") for p in params])):
+        assert same(run_, simulate_many([Induction(p, "both", "quarter")])[0])
         # alone, the law runs its one-arm secant in plain floats: the same iteration
-        assert same(run_, simulate(p, "both"))
+        assert same(run_, simulate(Induction(p, "both")))
 
 
 def test_mixed_structures_are_grouped_and_failures_stay_per_induction():
@@ -43,7 +44,7 @@ def test_mixed_structures_are_grouped_and_failures_stay_per_induction():
                                        min_substep_s=60.0),  # fails: it may not split its steps
               defaults("full").replace(timestep_s=60.0, traction_total_N=100.0,
                                        min_substep_s=60.0)]  # tunnels
-    out = simulate_many(params, "pin", "full")
+    out = simulate_many([Induction(p, "pin", "full") for p in params])
     assert out[0].summary["end_reason"] == "expelled"
     assert out[1].summary["end_reason"] == "full_dilation"
     assert isinstance(out[2], RuntimeError) and "timestep" in str(out[2])  # a 60 s step fails

@@ -30,6 +30,7 @@ from PIL import Image
 
 import cervixmj
 from cervixmj import cli
+from cervixmj.induction import Induction
 from cervixmj.simulation import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,12 +46,13 @@ def test_live_playback_is_the_loops_run_step_by_step():
     from cervixmj.viewer.plugins import shown_model
 
     p = cervixmj.load_params(model="quarter")
-    live = Live(p, "both", "quarter", shown_model(p, "quarter"))
+    induction = Induction(p, "both", "quarter")
+    live = Live(induction, shown_model(induction))
     player = Player(live, compression_h_per_s=10.0)
     player.play(True)
     while player.playing:
         player.tick(1.0, budget_s=10.0)
-    run = simulate(p, "both", "quarter")
+    run = simulate(Induction(p, "both", "quarter"))
     assert player.shown_s == live.history.end_s
     for name, values in run.columns.items():
         np.testing.assert_array_equal(live.result.columns[name], values, err_msg=name)
@@ -67,7 +69,7 @@ def test_player_paces_pauses_seeks_and_replays_a_saved_run():
     from cervixmj.viewer.playback import Player, Saved
 
     p = cervixmj.load_params(model="quarter", assignments=["max_time_h=2"])
-    run = simulate(p, "pin", "quarter")
+    run = simulate(Induction(p, "pin", "quarter"))
     player = Player(Saved(run), compression_h_per_s=0.5)
     player.tick(2.0, 0.01)
     assert player.shown_s == 0.0  # paused until told to play
@@ -90,7 +92,7 @@ def test_player_paces_pauses_seeks_and_replays_a_saved_run():
 def shown_model_of(run):
     from cervixmj.viewer.plugins import shown_model
 
-    return shown_model(run.params, run.model)
+    return shown_model(run.induction)
 
 
 def test_the_simulation_plugin_steps_restarts_and_refuses_on_a_studio_handle():
@@ -102,7 +104,7 @@ def test_the_simulation_plugin_steps_restarts_and_refuses_on_a_studio_handle():
     from cervixmj.viewer.plugins import InductionSim, PlayEvent, RestartEvent
 
     p = cervixmj.load_params(model="full")
-    sim = InductionSim(p, "pin", "full", compression_h_per_s=10.0)
+    sim = InductionSim(Induction(p, "pin", "full"), compression_h_per_s=10.0)
     _, endpoint = launch_thread.make_thread_endpoints()
     with viewer_handle.ViewerHandle(endpoint, sim_plugins=[sim]) as handle:
         handle.dispatch(messages.LoadModelEvent())
@@ -116,9 +118,9 @@ def test_the_simulation_plugin_steps_restarts_and_refuses_on_a_studio_handle():
         assert handle.data.qpos[handle.model.joint("R1_0").qposadr[0]] > 0.0  # the os opens
         handle.dispatch(RestartEvent((("balloon_fill_ml", 60.0),)))
         assert handle.model.geom_size[handle.model.geom("balloon").id, 0] > 1.2 * radius
-        assert sim.params.balloon_fill_ml == 60.0 and sim.player.shown_s == 0.0
+        assert sim.induction.params.balloon_fill_ml == 60.0 and sim.player.shown_s == 0.0
         handle.dispatch(RestartEvent((("balloon_fill_ml", 500.0),)))
-        assert "balloon_fill_ml" in sim.refused and sim.params.balloon_fill_ml == 60.0
+        assert "balloon_fill_ml" in sim.refused and sim.induction.params.balloon_fill_ml == 60.0
         handle.sync()
 
 
@@ -129,8 +131,8 @@ def test_a_saved_run_plays_without_simulating_and_ignores_restarts(tmp_path):
     from cervixmj.viewer.plugins import InductionSim, PlayEvent, RestartEvent, SeekSnapshot
 
     p = cervixmj.load_params(model="quarter", assignments=["max_time_h=3"])
-    run = load_run(write_run(simulate(p, "pin", "quarter"), tmp_path / "run"))
-    sim = InductionSim(run.params, run.scenario, run.model, compression_h_per_s=5.0, run=run)
+    run = load_run(write_run(simulate(Induction(p, "pin", "quarter")), tmp_path / "run"))
+    sim = InductionSim(run.induction, compression_h_per_s=5.0, run=run)
     _, endpoint = launch_thread.make_thread_endpoints()
     with viewer_handle.ViewerHandle(endpoint, sim_plugins=[sim]) as handle:
         handle.dispatch(messages.LoadModelEvent())
@@ -144,7 +146,7 @@ def test_a_saved_run_plays_without_simulating_and_ignores_restarts(tmp_path):
         np.testing.assert_allclose(handle.data.qpos, run.qpos[90], atol=1e-12)  # 1.5 h
         before = sim.player
         handle.dispatch(RestartEvent((("traction_total_N", 2.0),)))
-        assert sim.player is before and sim.params.traction_total_N == run.params.traction_total_N
+        assert sim.player is before and sim.induction == run.induction
 
 
 @pytest.mark.parametrize("cutaway", [False, True])
@@ -159,7 +161,7 @@ def test_the_viewers_tissue_is_the_videos_tissue(cutaway):
 
     p = cervixmj.load_params(model="full")
     theta, facing = np.array([0.3, 0.5, 0.7, 0.4]), 1.3
-    drawn = mujoco.MjvScene(shown_model(p, "full"), maxgeom=1000)
+    drawn = mujoco.MjvScene(shown_model(Induction(p, "pin", "full")), maxgeom=1000)
     render.add_tissue(drawn, p, theta, cutaway, facing)
     geoms = [drawn.geoms[i] for i in range(drawn.ngeom)]
 

@@ -21,6 +21,7 @@ import numpy as np
 
 import cervixmj  # noqa: F401  (sets MUJOCO_GL=egl before mujoco loads)
 from cervixmj import balloons, render, simulate
+from cervixmj.induction import Induction
 from cervixmj.params import defaults
 
 PICTURES = ("strip", "frames", "balloons")
@@ -32,7 +33,7 @@ def main() -> None:
     ap.add_argument("--only", default=",".join(PICTURES), help="which pictures, comma-separated")
     args = ap.parse_args()
     out, only = Path(args.out), set(args.only.split(","))
-    run = simulate(defaults("full"), "pin", "full")
+    run = simulate(Induction(defaults("full"), "pin", "full"))
     end = run.summary["expulsion_time_h"] * 3600.0
     if "strip" in only:
         frames = render.render_frames(run, size=(640, 480), times=[0.0, 2 * 3600.0, 4 * 3600.0, end])
@@ -46,7 +47,7 @@ def main() -> None:
     if "balloons" in only:
         with tempfile.TemporaryDirectory() as tmp:
             geometries, tractions, tissue_laws = balloons.plan(None)
-            print(balloons.run_all(defaults("full"), geometries, tractions, tmp,
+            print(balloons.run_all(Induction(defaults("full")), geometries, tractions, tmp,
                                    tissue_laws=tissue_laws))
             (out / "balloons.png").write_bytes((Path(tmp) / "balloons.png").read_bytes())
     print(f"wrote {', '.join(sorted(only))} into {out}")
