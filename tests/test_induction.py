@@ -6,6 +6,7 @@ does not take, are refused as one line; the Trajectory of a run carries the Indu
 made it, through a saved run folder too."""
 
 import dataclasses
+import json
 import pickle
 
 import pytest
@@ -145,3 +146,10 @@ def test_simulate_runs_an_induction_and_its_trajectory_carries_it(tmp_path):
     assert back.induction == induction  # the saved model is the parameter set's variant
     ref = reference.solve(induction)
     assert ref.induction == induction and ref.summary["solver"] != traj.summary["solver"]
+
+
+def test_a_saved_run_whose_induction_is_not_valid_is_refused(tmp_path):
+    folder = write_run(simulate(Induction.of("quarter", "pin", ["max_time_h=0.2"])), tmp_path / "run")
+    summary = json.loads((folder / "summary.json").read_text())
+    (folder / "summary.json").write_text(json.dumps({**summary, "scenario": "sideways"}))
+    one_line_error(lambda: load_run(folder), f"--run {str(folder)!r}", "scenario 'sideways'")
