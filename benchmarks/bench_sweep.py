@@ -17,9 +17,8 @@ import statistics
 import time
 
 import numpy as np
+from turns import simulate, simulate_many  # either tree's API: --against in make results
 
-from cervixmj import simulate
-from cervixmj.batch import simulate_many
 from cervixmj.params import defaults
 
 

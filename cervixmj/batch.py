@@ -14,10 +14,10 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from cervixmj.engine import Batched
+from cervixmj.induction import Induction, common
 from cervixmj.params import Params
 from cervixmj.simulation import run, structure_key
 from cervixmj.trajectory import Trajectory
-from cervixmj.variants import PAPER_MODEL
 
 #: A batch logs every step of every member (members x the longest run's steps); split so
 #: that no batch's log exceeds this many steps (4e6 steps of the full model: ~1.3 GB).
@@ -38,15 +38,19 @@ def _by_log_size(idx: list[int], params: Sequence[Params]) -> list[list[int]]:
     return parts
 
 
-def simulate_many(params: Sequence[Params], scenario: str = "pin", model: str = PAPER_MODEL,
-                  nthread: int = 0, progress: Callable[[int], None] | None = None
-                  ) -> list[Trajectory | Exception]:
-    """Run inductions together; one Trajectory per parameter set, or the exception it failed
-    with. ``progress`` is called with the number of inductions finished so far."""
-    out: list[Trajectory | Exception | None] = [None] * len(params)
+def simulate_many(inductions: Sequence[Induction], nthread: int = 0,
+                  progress: Callable[[int], None] | None = None) -> list[Trajectory | Exception]:
+    """Run inductions of one model and scenario together (ParameterError otherwise); one
+    Trajectory per induction, or the exception it failed with. ``progress`` is called with
+    the number of inductions finished so far."""
+    if not inductions:
+        return []
+    common(inductions)
+    out: list[Trajectory | Exception | None] = [None] * len(inductions)
+    params = [induction.params for induction in inductions]
     groups: dict[tuple, list[int]] = {}
-    for i, p in enumerate(params):
-        groups.setdefault(structure_key(p, model), []).append(i)
+    for i, induction in enumerate(inductions):
+        groups.setdefault(structure_key(induction.params, induction.model), []).append(i)
     finished = 0
     for idx in (part for group in groups.values() for part in _by_log_size(group, params)):
         def report(k: int, offset: int = finished) -> None:
@@ -54,7 +58,7 @@ def simulate_many(params: Sequence[Params], scenario: str = "pin", model: str = 
                 progress(offset + k)
 
         try:
-            results = run([params[i] for i in idx], scenario, model, Batched, nthread=nthread,
+            results = run([inductions[i] for i in idx], Batched, nthread=nthread,
                           on_finished=report)
         except Exception as exc:  # a failure of the batch itself fails its members alike
             results = [exc] * len(idx)
