@@ -14,11 +14,9 @@ holds them bit-identical).
 
 ``substeps[i]`` splits induction i's step into that many MuJoCo steps of timestep / substeps
 (the loop raises it for a step a device cannot take whole, docs/numerics.md); ``step`` then
-takes them all, from the saved state, in one call (``mj_step``'s ``nstep``; the batch's
-threads take each induction's at once), with the law's passive properties of the step;
-``step(ids, substeps=k)`` takes k of them (the replay of an event's step, to find the
-substep it happened in). ``mark`` keeps the state a step that may be split started from, ``rewind`` goes
-back to it. With 1, the default, a step is one ``mj_step`` at the model's own timestep.
+takes one of them, from the saved state, because the tissue law solves each substep
+(``mark`` keeps the state the split step started from, ``rewind`` goes back to it). With 1,
+the default, a step is one ``mj_step`` at the model's own timestep.
 """
 
 from __future__ import annotations
@@ -124,7 +122,7 @@ class Single:
         self._applied[:] = self._bias
         self._clean = True
 
-    def step(self, ids: np.ndarray, substeps: int | None = None) -> None:
+    def step(self, ids: np.ndarray) -> None:
         if not self._clean:
             mujoco.mj_setState(self.model, self.data, self._saved, _STATE)
             self._applied[:] = self._bias
@@ -134,7 +132,7 @@ class Single:
             mujoco.mj_step(self.model, self.data)
         else:
             self.model.opt.timestep = self.timestep / m
-            mujoco.mj_step(self.model, self.data, nstep=m if substeps is None else substeps)
+            mujoco.mj_step(self.model, self.data)
             self.model.opt.timestep = self.timestep
         self.steps[0] += 1
 
@@ -196,7 +194,7 @@ class Batched:
         self._saved[ids] = self._start[ids]
         self.batch.state[ids] = self._saved[ids]
 
-    def step(self, ids: np.ndarray, substeps: int | None = None) -> None:
+    def step(self, ids: np.ndarray) -> None:
         state = self.batch.state
         state[ids] = self._saved[ids]
         self._qfrc[ids] = self._bias[ids]
@@ -207,7 +205,7 @@ class Batched:
         for m in (np.unique(self.substeps[split]) if split.any() else ()):
             group = ids & (self.substeps == m)
             self._split_timestep(group, int(m))
-            self.batch.step(group, nstep=int(m) if substeps is None else substeps)
+            self.batch.step(group)
             self._split_timestep(group, 1)
         self.steps[ids] += 1
 

@@ -217,21 +217,34 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h
         return out
 
-    step_passive = np.zeros((nsim, 4, layout.n_arms, 2)) if binding.refines else None
+    substep_passive = (np.zeros((nsim, int(finest.max()), 4, layout.n_arms, 2)) if binding.refines
+                       else None)
 
     def take(sel: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The step ending at ``t`` of the inductions ``sel``, the law in the loop; a split
-        step (engine.substeps[i] > 1) is taken from the step's start in that many MuJoCo
-        steps of timestep / substeps in one call, with the law's passive properties of the
-        step, which ``step_passive`` keeps. The law's damping acts in every substep, so a
-        balloon dropping through a ring inside the step meets the tissue's resistance at
-        the speed it drops with (docs/numerics.md, "Substeps")."""
-        if binding.refines and (engine.substeps[sel] > 1).any():
-            engine.rewind(sel)
-            k, failed, passive = solve(sel, t, h)
-            step_passive[sel] = passive.stacked()[sel]
+        """The step ending at ``t`` of the inductions ``sel``: one law step, or for a split
+        step engine.substeps[i] steps of timestep / substeps, each solved by the law (whose
+        passive properties ``substep_passive`` keeps). A law that saw only the whole step's
+        end would miss what happens inside it: a balloon dropping through a ring and pushing
+        the arms open, then coming to rest (docs/numerics.md, "Substeps")."""
+        m = engine.substeps
+        if (m[sel] == 1).all():
+            k, failed, _ = solve(sel, t, h)
             return k, failed
-        k, failed, _ = solve(sel, t, h)
+        engine.rewind(sel)
+        top = int(m[sel].max())
+        every = np.where(sel, top // np.minimum(m, top), 1)
+        k = np.zeros((nsim, layout.n_arms, 2))
+        failed = np.zeros(nsim, dtype=bool)
+        active = sel.copy()
+        for j in range(1, top + 1):
+            due = active & (j % every == 0)
+            if not due.any():
+                continue
+            engine.save(due)
+            kc, fc, pc = solve(due, t - h + j * h / top, h / m)
+            k[due], failed[due] = kc[due], fc[due]
+            substep_passive[due, j // every[due] - 1] = pc.stacked()[due]
+            active &= ~fc
         return k, failed
 
     def record(n: int, ok: np.ndarray, t: np.ndarray, desired: np.ndarray, k: np.ndarray,
@@ -252,34 +265,18 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
 
     def shorten(i: int, event: str, t: np.ndarray, desired: np.ndarray, k: np.ndarray) -> None:
         """End induction i's split step at the substep in which ``event`` happened, so that
-        its last row is the state then (not the arms' recoil in the rest of the step). The
-        step is taken again from its start in chunks of about sqrt(substeps) until the
-        event, then a substep at a time through the chunk it happened in: some 2 sqrt(n)
-        calls where a substep at a time took n (1024 at the finest split)."""
+        its last row is the state then (not the arms' recoil in the rest of the step)."""
         m = int(engine.substeps[i])
-        chunk = max(1, math.isqrt(m))
         states, only = [], np.arange(nsim) == i
-        engine.set_passive(springs, Passive.unstack(step_passive), only)
-        engine.rewind(only)
-
-        def advance(substeps: int) -> bool:
-            engine.step(only, substeps=substeps)
-            states.append(binding.state(engine.qpos[i:i + 1], engine.sensordata[i:i + 1])[0])
-            return binding.check(states[-1], float(t[i]), params[i]) == event
-
-        j = 0
-        while True:  # the chunk in which the event happens (at the latest, the last one)
-            n_sub = min(chunk, m - j)
-            engine.save(only)
-            if advance(n_sub) or j + n_sub >= m:
-                break
-            j += n_sub
-        states.pop()  # then again from the chunk's start, a substep at a time
-        for q in range(n_sub):
-            if q:
+        for j in range(1, m + 1):  # again from the step's start, with each substep's law
+            engine.set_passive(springs, Passive.unstack(substep_passive[:, j - 1]), only)
+            if j == 1:
+                engine.rewind(only)
+            else:
                 engine.save(only)
-            j += 1
-            if advance(1):
+            engine.step(only)
+            states.append(binding.state(engine.qpos[i:i + 1], engine.sensordata[i:i + 1])[0])
+            if binding.check(states[-1], float(t[i]), params[i]) == event:
                 break
         rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h
         ended = t.copy()
