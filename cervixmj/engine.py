@@ -58,7 +58,7 @@ class Springs:
         return array[start:start + stride * len(d)].reshape(len(d), stride)[:, :2]
 
 
-_DAMPING = frozenset({"damping"})
+_DAMPING, _STIFFNESS = frozenset({"damping"}), frozenset({"stiffness"})
 
 
 class _Passives:
@@ -146,6 +146,10 @@ class Single:
                 and passive.damping is not None and own.set_before <= _DAMPING):
             np.add(base, passive.damping[0], out=live)  # the rate-feedback law's case: one write
             own.set_before = _DAMPING
+        elif (passive.damping is None and passive.springref is None and passive.stiffness is not None
+              and own.set_before <= _STIFFNESS):
+            own.stiffness[springs.joints] = passive.stiffness[0]  # a schedule's: one write
+            own.set_before = _STIFFNESS
         else:
             own.set(springs, passive, 0)
         value = 0.0 if passive.bias is None else passive.bias[0]

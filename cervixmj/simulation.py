@@ -243,7 +243,10 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
             engine.save(due)
             kc, fc, pc = solve(due, t - h + j * h / top, h / m)
             k[due], failed[due] = kc[due], fc[due]
-            substep_passive[due, j // every[due] - 1] = pc.stacked()[due]
+            slot = j // every[due] - 1
+            for f, field in enumerate((pc.stiffness, pc.damping, pc.springref, pc.bias)):
+                if field is not None:  # (a law's None fields stay the slots' zeros)
+                    substep_passive[due, slot, f] = field[due]
             active &= ~fc
         return k, failed
 

@@ -122,9 +122,7 @@ class _Run(LawRun):
 
     def passive(self, obs: Observation, ids: np.ndarray) -> Passive:
         self.k = np.where(ids[:, None, None], self.springs(obs), 0.0)
-        out = Passive.zeros(self.nsim, self.shape[0])
-        out.stiffness[:] = self.k
-        return out
+        return Passive(self.k, None, None, None)  # a stiffness alone
 
     def settle(self, after: Observation, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.k, np.zeros(self.nsim, dtype=bool)
