@@ -58,32 +58,40 @@ class Springs:
         return array[start:start + stride * len(d)].reshape(len(d), stride)[:, :2]
 
 
-_DAMPING, _STIFFNESS = frozenset({"damping"}), frozenset({"stiffness"})
-
-
 class _Passives:
-    """One model's arrays a law sets (views, looked up once), and the joints' own damping."""
+    """One model's arrays a law sets, and the sprung joints' own damping and rest positions.
+    The law's damping goes through views of the sprung dofs where they are evenly spaced
+    pairs (one write a step, looked up on the first)."""
 
     def __init__(self, model: mujoco.MjModel):
         self.stiffness, self.damping, self.spring = model.jnt_stiffness, model.dof_damping, model.qpos_spring
         self.own_damping = model.dof_damping.copy()
         self.own_spring = model.qpos_spring.copy()
-        self.set_before: frozenset[str] = frozenset()  # fields set to a law's values, not yet zeroed
+        self.damping_views: tuple | None = None  # (live, own), each None where no view fits
+        # fields set to a law's values, zeroed when the law leaves them None
+        self.has_stiffness = self.has_damping = self.has_springref = False
 
     def set(self, s: Springs, passive: Passive, i: int) -> None:
         """Induction i's row of ``passive``; a field left None is zero (the sprung joints'
-        own: MJCF gives them no stiffness, their rest at the closed os), set only if needed."""
-        for name in ("stiffness", "damping", "springref"):
-            value = getattr(passive, name)
-            if value is None and name not in self.set_before:
-                continue
-            if name == "stiffness":
-                self.stiffness[s.joints] = 0.0 if value is None else value[i]
-            elif name == "damping":
-                self.damping[s.dofs] = self.own_damping[s.dofs] + (0.0 if value is None else value[i])
+        own: MJCF gives them no stiffness, their rest at the closed os), written only if a
+        law had set it."""
+        k, d, r = passive.stiffness, passive.damping, passive.springref
+        if k is not None or self.has_stiffness:
+            self.stiffness[s.joints] = 0.0 if k is None else k[i]
+            self.has_stiffness = k is not None
+        if d is not None or self.has_damping:
+            if self.damping_views is None:
+                self.damping_views = s.view(self.damping), s.view(self.own_damping)
+            live, own = self.damping_views
+            extra = 0.0 if d is None else d[i]
+            if live is None:
+                self.damping[s.dofs] = self.own_damping[s.dofs] + extra
             else:
-                self.spring[s.qpos] = self.own_spring[s.qpos] if value is None else value[i]
-            self.set_before = (self.set_before | {name}) if value is not None else (self.set_before - {name})
+                np.add(own, extra, out=live)
+            self.has_damping = d is not None
+        if r is not None or self.has_springref:
+            self.spring[s.qpos] = self.own_spring[s.qpos] if r is None else r[i]
+            self.has_springref = r is not None
 
 
 class Single:
@@ -98,7 +106,7 @@ class Single:
         self.ctrl, self.sensordata = self.data.ctrl[None, :], self.data.sensordata[None, :]
         self._saved = np.empty(mujoco.mj_stateSize(self.model, _STATE))
         self._passives = _Passives(self.model)
-        self._views: tuple | None = None  # see set_passive
+        self._bias_views: tuple | None = None  # see set_passive
         self._bias = np.zeros(self.model.nv)  # the law's, applied in every step
         self._applied = self.data.qfrc_applied
         self.timestep = self.model.opt.timestep
@@ -137,21 +145,10 @@ class Single:
         self.steps[0] += 1
 
     def set_passive(self, springs: Springs, passive: Passive, ids: np.ndarray) -> None:
-        own = self._passives
-        if self._views is None:  # the sprung joints' damping and bias, as views (or None)
-            self._views = (springs.view(own.damping), springs.view(own.own_damping),
-                           springs.view(self._bias), springs.view(self._applied))
-        live, base, bias, applied = self._views
-        if (live is not None and passive.stiffness is None and passive.springref is None
-                and passive.damping is not None and own.set_before <= _DAMPING):
-            np.add(base, passive.damping[0], out=live)  # the rate-feedback law's case: one write
-            own.set_before = _DAMPING
-        elif (passive.damping is None and passive.springref is None and passive.stiffness is not None
-              and own.set_before <= _STIFFNESS):
-            own.stiffness[springs.joints] = passive.stiffness[0]  # a schedule's: one write
-            own.set_before = _STIFFNESS
-        else:
-            own.set(springs, passive, 0)
+        self._passives.set(springs, passive, 0)
+        if self._bias_views is None:  # the sprung dofs of the bias and of the data's force
+            self._bias_views = springs.view(self._bias), springs.view(self._applied)
+        bias, applied = self._bias_views
         value = 0.0 if passive.bias is None else passive.bias[0]
         if bias is None:
             self._bias[springs.dofs] = self._applied[springs.dofs] = value
@@ -180,7 +177,6 @@ class Batched:
         self._saved = self.batch.state.copy()
         self._models = list(models)
         self._passives = [_Passives(m) for m in models]
-        self._views: list | None = None  # each model's damping of the sprung joints, as views
         self._qfrc = self.batch.bind("qfrc_applied")
         self._bias = np.zeros((self.nsim, models[0].nv))  # the law's, applied in every step
         self.timestep = np.array([m.opt.timestep for m in models])
@@ -219,28 +215,9 @@ class Batched:
             self._models[i].opt.timestep = self.timestep[i] / m
 
     def set_passive(self, springs: Springs, passive: Passive, ids: np.ndarray) -> None:
-        rows = np.nonzero(ids)[0].tolist()
-        first = self._passives[rows[0]] if rows else None
-        if first is not None and passive.stiffness is None and passive.springref is None \
-                and passive.damping is not None and all(self._passives[i].set_before <= _DAMPING
-                                                        for i in rows):
-            # the rate-feedback law's case, one write a model: its damping on the joints' own
-            if self._views is None:
-                self._views = [(springs.view(p.damping), springs.view(p.own_damping)) for p in self._passives]
-                for p in self._passives:
-                    p.set_before = p.set_before | _DAMPING
-            dofs, damping, views = springs.dofs, passive.damping, self._views
-            for i in rows:
-                live, base = views[i]
-                if live is None:
-                    own = self._passives[i]
-                    own.damping[dofs] = own.own_damping[dofs] + damping[i]
-                else:
-                    np.add(base, damping[i], out=live)
-        else:
-            for i in rows:
-                self._passives[i].set(springs, passive, i)
         rows = np.nonzero(ids)[0]
+        for i in rows.tolist():
+            self._passives[i].set(springs, passive, i)
         bias = 0.0 if passive.bias is None else passive.bias[rows]
         self._bias[rows[:, None, None], springs.dofs[None]] = bias
 

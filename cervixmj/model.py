@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import mujoco
+import numpy as np
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -26,6 +28,22 @@ MODELS_DIR = _PACKAGE_MODELS if _PACKAGE_MODELS.is_dir() else _REPO_MODELS
 #: 60-degree plates the wedge of pull and weight (5.7 N) narrowed an 80 mL deformable
 #: balloon only to 4.68 cm, and the 4.5 cm anchor ring held it (docs/full-model.md)
 UTERUS_INCLINE_DEG = 75.0
+
+
+def arm_contact_sensors(model: mujoco.MjModel, suffixes: Sequence[str]) -> np.ndarray | None:
+    """sensordata addresses (arms x 3) of a net contact-force sensor on each arm's body,
+    where the model has one on every arm (a device that touches the arms adds them), else
+    None."""
+    found = []
+    for suffix in suffixes:
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "arm" + suffix)
+        ids = [i for i in range(model.nsensor)
+               if model.sensor_type[i] == mujoco.mjtSensor.mjSENS_CONTACT
+               and model.sensor_objtype[i] == mujoco.mjtObj.mjOBJ_BODY and model.sensor_objid[i] == body]
+        if not ids:
+            return None
+        found.append(int(model.sensor_adr[ids[0]]) + np.arange(3))
+    return np.array(found)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -23,6 +23,7 @@ from cervixmj import control, devices, kinematics, laws, variants
 from cervixmj.engine import Batched, Single, Springs
 from cervixmj.induction import Induction, common
 from cervixmj.laws.base import Observation, Passive
+from cervixmj.model import arm_contact_sensors
 from cervixmj.parameter import ParameterError, one_line
 from cervixmj.params import Params
 from cervixmj.trajectory import Trajectory, crossing_time, sample_times, summarize
@@ -49,7 +50,7 @@ class Layout:
                          if len(steps) <= 1 else self.dof_p1)
         self.springs = Springs.of(model, np.array([[a.jnt_r1, a.jnt_p1] for a in arms]))
         self.qadr = np.array([[a.r1, a.p1, a.p2, a.r2] for a in arms])  # qpos = dof address here
-        self.arm_contact = arm_contact_sensors(model, variant)
+        self.arm_contact = arm_contact_sensors(model, variant.arm_suffixes)
         flat = self.qadr.ravel()  # the arms' joints in one run of addresses: views, no copies
         self.arm_block = (slice(int(flat[0]), int(flat[0]) + flat.size)
                           if (np.diff(flat) == 1).all() and (model.jnt_dofadr[arms[0].jnt_r1]
@@ -63,21 +64,6 @@ class Layout:
             self.blocks[name] = slice(start, start + width)
             start += width
         self.width = start
-
-
-def arm_contact_sensors(model: mujoco.MjModel, variant: variants.Variant) -> np.ndarray | None:
-    """sensordata addresses (n_arms x 3) of a net contact-force sensor on each arm's body,
-    where the model has one on every arm (a device that touches them adds them)."""
-    found = []
-    for suffix in variant.arm_suffixes:
-        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "arm" + suffix)
-        ids = [i for i in range(model.nsensor)
-               if model.sensor_type[i] == mujoco.mjtSensor.mjSENS_CONTACT
-               and model.sensor_objtype[i] == mujoco.mjtObj.mjOBJ_BODY and model.sensor_objid[i] == body]
-        if not ids:
-            return None
-        found.append(int(model.sensor_adr[ids[0]]) + np.arange(3))
-    return np.array(found)
 
 
 def simulate(induction: Induction, progress: Callable[[float], None] | None = None) -> Trajectory:
@@ -189,14 +175,15 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     rates = [np.zeros((nsim, layout.n_arms))]  # the arms' radius rates after the latest step
     qadr, contact, block = layout.qadr, layout.arm_contact, layout.arm_block
     device_now = [rows[:, 0, b_dev]]  # the device's state the law sees: the last step's
-    if block is None:
-        seen = Observation(h, h, engine.qpos[:, qadr], engine.qvel[:, qadr],
-                           np.zeros((nsim, layout.n_arms)), device_now[0], binding.state_names)
-    else:  # the engine's state itself, as views: no copies a step
-        shape = (nsim, layout.n_arms, 4)
-        seen = Observation(h, h, engine.qpos[:, block].reshape(shape),
-                           engine.qvel[:, block].reshape(shape), np.zeros((nsim, layout.n_arms)),
-                           device_now[0], binding.state_names)
+    shape = (nsim, layout.n_arms, 4)
+
+    def arm_rows(a: np.ndarray) -> np.ndarray:
+        """The arms' joints of rows of qpos or qvel: views of the engine's state where the
+        layout allows (no copies a step), else copies."""
+        return a[:, qadr] if block is None else a[:, block].reshape(shape)
+
+    seen = Observation(h, h, arm_rows(engine.qpos), arm_rows(engine.qvel),
+                       np.zeros((nsim, layout.n_arms)), device_now[0], binding.state_names)
 
     def contact_now() -> np.ndarray:
         f = engine.sensordata[:, contact]
@@ -207,12 +194,12 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         seen.t_s, seen.h_s, seen.device = t, step_s, device_now[0]
         if contact is not None:
             seen.contact_N = contact_now  # read when a law asks
-        if block is None:
-            seen.q, seen.qdot = engine.qpos[:, qadr], engine.qvel[:, qadr]
+        if block is None:  # (copies: read again)
+            seen.q, seen.qdot = arm_rows(engine.qpos), arm_rows(engine.qvel)
         return seen
 
     def solve(sel: np.ndarray, t: np.ndarray, step_s: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              ) -> tuple[np.ndarray, np.ndarray, Passive]:
         out = law_step(engine, law, springs, lambda: observe(t, step_s), sel)
         rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h
         return out

@@ -480,7 +480,8 @@ def test_a_balloon_leaving_through_a_lumen_narrower_than_itself_is_an_error():
     3.37 cm (what a 10 kg pull once gave on 1 mm rims)."""
     p = defaults("full").replace(max_time_h=6.0)
     run = simulate(Induction(p, "pin", "full"))
-    binding = rigid_balloon.BalloonBinding(variants.get("full").build(p))
+    full = variants.get("full")
+    binding = rigid_balloon.BalloonBinding(full.build(p), full)
     assert binding.verify(p, run.columns, run.summary) is None
     narrow = {**run.columns}
     for k in range(4):

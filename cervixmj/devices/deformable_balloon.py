@@ -315,8 +315,8 @@ class _DeformableBinding(BalloonBinding):
     """The rigid balloon's binding (centre, contacts, expulsion, checks), and the balloon's
     width, length and volume error after it (state columns ``w``, ``w + 1``, ``w + 2``)."""
 
-    def __init__(self, model: mujoco.MjModel):
-        super().__init__(model)
+    def __init__(self, model: mujoco.MjModel, variant: Variant):
+        super().__init__(model, variant)
         self.w = len(self.state_names)
         self.state_names = (*self.state_names, "width_m", "length_m", "volume_error")
         self.shape = _Shape(model)
@@ -438,7 +438,7 @@ class DeformableBalloon(RigidBalloon):
         add_traction(spec, p)
 
     def bind(self, model: mujoco.MjModel, variant: Variant) -> Binding:
-        return _DeformableBinding(model)
+        return _DeformableBinding(model, variant)
 
     def record(self, rec: Any, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         import rerun as rr

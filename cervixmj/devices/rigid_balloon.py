@@ -17,7 +17,7 @@ import numpy as np
 
 from cervixmj.devices.base import Binding, Device, Marker
 from cervixmj.drawing import add_capsule, hours_minutes
-from cervixmj.model import MODELS_DIR, UTERUS_INCLINE_DEG, attach_fragment
+from cervixmj.model import MODELS_DIR, UTERUS_INCLINE_DEG, arm_contact_sensors, attach_fragment
 from cervixmj.parameter import Bounds, ParameterError, Slider, param
 from cervixmj.trajectory import crossing_time
 
@@ -87,18 +87,17 @@ class BalloonBinding(Binding):
     state_names = ("x_m", "y_m", "z_m", "contact_force_N", "penetration_m")
     refines = True
 
-    def __init__(self, model: mujoco.MjModel):
+    def __init__(self, model: mujoco.MjModel, variant: Variant):
         self.actuators = np.array([model.actuator("traction").id])
         self.share = 1.0  # the catheter pulls the whole balloon
         self.qpos = int(model.jnt_qposadr[model.joint("balloon").id])
         sensor = model.sensor("balloon_contacts")
         self.contacts = slice(int(sensor.adr[0]), int(sensor.adr[0] + sensor.dim[0]))
         # The net contact force on each arm (its wall and rim), where attach added sensors.
-        per_arm = [int(model.sensor_adr[i]) for i in range(model.nsensor)
-                   if model.sensor(i).name.startswith(PER_ARM_SENSOR)]
-        self.per_arm = np.array([[a, a + 1, a + 2] for a in per_arm], dtype=int).reshape(-1, 3)
+        per_arm = arm_contact_sensors(model, variant.arm_suffixes)
+        self.per_arm = np.zeros((0, 3), dtype=int) if per_arm is None else per_arm
         self.state_names = BalloonBinding.state_names + tuple(
-            f"contact_force_N_arm{k}" for k in range(len(per_arm)))
+            f"contact_force_N_arm{k}" for k in range(len(self.per_arm)))
 
     def state(self, qpos: np.ndarray, sensordata: np.ndarray) -> np.ndarray:
         """Balloon centre (m) after the step; total normal contact force (N) and deepest
@@ -299,7 +298,7 @@ class RigidBalloon(Device):
         add_traction(spec, p)
 
     def bind(self, model: mujoco.MjModel, variant: Variant) -> Binding:
-        return BalloonBinding(model)
+        return BalloonBinding(model, variant)
 
     def draw(self, scene: mujoco.MjvScene, model: mujoco.MjModel, data: mujoco.MjData,
              p: Params) -> None:
