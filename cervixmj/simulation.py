@@ -169,6 +169,8 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     running = np.ones(nsim, dtype=bool)
 
     dof_p1, springs, to_cm_per_h = layout.p1_index, layout.springs, control.M_PER_S_TO_CM_PER_H
+    # One induction alone takes the same steps with less numpy around them (arrays of one).
+    one = engine_type is Single
     b_t, b_q, b_rate, b_des, b_k1, b_k2, b_dev = (blocks[name] for name in (
         "t", "qpos", "rate", "desired", "k1", "k2", "device"))
     has_state = b_dev.stop > b_dev.start
@@ -214,7 +216,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         end would miss what happens inside it: a balloon dropping through a ring and pushing
         the arms open, then coming to rest (docs/numerics.md, "Substeps")."""
         m = engine.substeps
-        if (m[sel] == 1).all():
+        if (m[0] == 1) if one else (m[sel] == 1).all():
             k, failed, _ = solve(sel, t, h)
             return k, failed
         engine.rewind(sel)
@@ -242,6 +244,18 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         """Row n of every induction's log (or of the inductions ``only``); only those in
         ``ok`` count it (the others' rows past their end are scratch). ``state``: the
         device's state now, as computed once after the step."""
+        if one:  # the same values, written into one row (numpy's overhead is most of it)
+            row = rows[0, n]
+            row[0], row[b_des.start] = t[0], desired[0]
+            row[b_q] = engine.qpos[0]
+            row[b_rate] = rates[0][0]
+            row[b_k1] = k[0, :, 0]
+            row[b_k2] = k[0, :, 1]
+            if has_state:
+                row[b_dev] = state[0]
+            if ok[0]:
+                n_rows[0] = n + 1
+            return
         row = rows[only, n]
         row[:, b_t] = t[only, None]
         row[:, b_q] = engine.qpos[only]
@@ -303,11 +317,16 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     warned_so_far, no_reset = 0, np.zeros(nsim, dtype=bool)
     split_now = False  # whether any induction's last step was split
     live = list(range(nsim))  # the inductions still running, as running[] says
+    ctrl, actuators, everyone = engine.ctrl, binding.actuators, np.ones(nsim, dtype=bool)
+    checks = type(binding).check is not devices.Binding.check  # else may_end is False always
     while live:
         n += 1
-        ids = running.copy()
+        ids = everyone if one else running.copy()
         t = t_steps[n]
-        engine.ctrl[:, binding.actuators] = traction[n, :, None]
+        if one:
+            ctrl[0, actuators] = traction[n, 0]
+        else:
+            ctrl[:, actuators] = traction[n, :, None]
         engine.save(ids)
         desired = desired_steps[n]
         memory = law.snapshot() if binding.refines else None
@@ -322,16 +341,20 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
                                            marked)
         record(n, ids & ~failed, t, desired, k, state)
         device_now[0] = rows[:, n, b_dev]
-        split_now = bool((engine.substeps > 1).any()) if binding.refines else False
-        if split_now:
-            split += engine.substeps > 1
+        if binding.refines:
+            split_now = bool(engine.substeps[0] > 1 if one else (engine.substeps > 1).any())
+            if split_now:
+                split += engine.substeps > 1
         if on_time is not None and n % 500 == 0:
             on_time(float(t[0]))
-        opening = (np.add.reduce(engine.qpos[:, dof_p1], axis=1) / layout.n_arms).tolist()
         # MuJoCo restarts a run that blew up, and warns when it does: then look at the clocks.
         reset = np.abs(engine.clock() - t) > 1e-6 * h if len(messages) != warned_so_far else no_reset
         warned_so_far = len(messages)
-        asks = binding.may_end(rows[:, n, b_dev]).tolist()
+        if one:  # (the sum as np.add.reduce takes it across inductions, to the bit)
+            opening = [float(np.add.reduce(engine.qpos[0, dof_p1])) / layout.n_arms]
+        else:
+            opening = (np.add.reduce(engine.qpos[:, dof_p1], axis=1) / layout.n_arms).tolist()
+        asks = binding.may_end(rows[:, n, b_dev]).tolist() if checks else [False] * nsim
         for i in live.copy():
             if failed[i]:
                 stop(i, RuntimeError(f"controller did not converge at t = {t[i]:.0f} s (timestep_s = "

@@ -151,13 +151,13 @@ def test_an_arm_whose_clamp_flips_back_takes_the_soft_side_and_counts_it(monkeyp
     ids, desired = np.ones(1, dtype=bool), float(law.desired_cm_per_h(np.array([3600.0]))[0])
     law.passive(on_off_state(0.3, 0.0), ids)
     k, redo = law.settle(on_off_state(0.3, desired + 0.1), ids)  # off, but e > 0: on
-    assert redo[0] and law.on[0, 0]
+    assert redo[0] and law.arms_on()[0, 0]
     law.passive(on_off_state(0.3, 0.0), ids)
     k, redo = law.settle(on_off_state(0.3, desired - 0.1), ids)  # on, but e < 0: clamp again
-    assert redo[0] and not law.on[0, 0]
+    assert redo[0] and not law.arms_on()[0, 0]
     law.passive(on_off_state(0.3, 0.0), ids)
     k, redo = law.settle(on_off_state(0.3, desired + 0.1), ids)  # wrong again: the soft side
-    assert not redo[0] and not law.on[0, 0] and (k == 0.0).all()
+    assert not redo[0] and not law.arms_on()[0, 0] and (k == 0.0).all()
     assert law.discontinuities[0] == 1
     law.passive(on_off_state(0.3, 0.0, 3610.0), ids)  # the next step starts afresh
     k, redo = law.settle(on_off_state(0.3, desired + 0.1, 3610.0), ids)

@@ -85,11 +85,13 @@ def _force_one(theta0: float, p0: float, v: float, h: float, r_d: float, l: floa
     tests/test_controller.py holds the two paths equal); numpy's overhead on arrays of four
     was most of a run's time."""
     p1 = p0 + h * v
-    cos1 = min(max(1.0 - p1 / l, -1.0), 1.0)
+    cos1 = 1.0 - p1 / l
+    cos1 = -1.0 if -1.0 > cos1 else (1.0 if 1.0 < cos1 else cos1)  # min(max(.)), NaN kept
     theta1, sin1 = math.acos(cos1), math.sqrt(1.0 - cos1 * cos1)
+    sin1 = 1e-12 if 1e-12 > sin1 else sin1  # max(sin1, 1e-12) without the call
     s0 = math.sin(theta0)
-    lever = l * (s0 if s0 > 1e-6 else max(sin1, 1e-12))
-    dtheta1 = h / (l * max(sin1, 1e-12))
+    lever = l * (s0 if s0 > 1e-6 else sin1)
+    dtheta1 = h / (l * sin1)
     e = C * v - r_d
     per_e = g1 * theta1 / lever + g2 * p1
     df = g1 * (C * theta1 + e * dtheta1) / lever + g2 * (C * p1 + e * h)
@@ -144,20 +146,22 @@ class PerArm(_Law):
         self.applied = Passive(None, np.zeros((n, n_arms, 2)), None, np.zeros((n, n_arms, 2)))
         self.k = np.zeros((n, n_arms, 2))
         self.one = n == 1 and self.scalar_path
-        # one induction's step in Python floats and lists (_passive_one, _settle_one)
-        self._h1 = self._rd1 = 0.0
-        self._q01, self._v1, self._on1 = [], [], []
+        # one induction's step in Python floats and lists (_passive_one, _settle_one); its
+        # clamps (on) live in _on1 then, the array only in snapshots
+        self._fresh1, self._h1, self._rd1 = True, 0.0, 0.0
+        self._q01, self._v1, self._on1 = [], [], [False] * n_arms
+        self._d1, self._b1 = [0.0] * n_arms, [0.0] * n_arms  # the P1 damping and bias applied
         self._fl1, self._cycled1, self._tries1 = [False] * n_arms, False, 0
         self.set_point = params[0]  # of one induction alone, read in floats
         self._g = (float(self.gains[0, 0, 0]), float(self.gains[0, 0, 1]), float(self.l[0, 0]))
 
     def passive(self, obs: Observation, ids: np.ndarray) -> Passive:
         if self.one:
-            if self.fresh[0]:  # a new step: its start, in floats
-                self.fresh[0], self._h1, self._q01 = False, float(obs.h_s[0]), obs.q[0, :, :2].tolist()
+            if self._fresh1:  # a new step: its start, in floats
+                self._fresh1, self._h1, self._q01 = False, float(obs.h_s[0]), obs.q[0, :, :2].tolist()
                 self._rd1 = control.desired_radius_rate_cm_per_h(self.set_point, float(obs.t_s[0]))
-                self._v1, self._on1 = obs.qdot[0, :, 1].tolist(), self.on[0].tolist()
-            return self._passive_one(obs)
+                self._v1 = obs.qdot[0, :, 1].tolist()
+            return self._passive_one()
         new = ids & self.fresh
         if new.any():
             self.q0[new], self.h[new] = obs.q[new][..., :2], obs.h_s[new]
@@ -172,17 +176,18 @@ class PerArm(_Law):
         out.bias[..., 1] = np.where(self.on, df * self.v - f, 0.0)
         return out
 
-    def _passive_one(self, obs: Observation) -> Passive:
+    def _passive_one(self) -> Passive:
         g1, g2, l = self._g
-        h, r_d, q0, v, on = self._h1, self._rd1, self._q01, self._v1, self._on1
-        damping, bias = self.applied.damping[0], self.applied.bias[0]
+        h, r_d, q0, v, on, d1, b1 = self._h1, self._rd1, self._q01, self._v1, self._on1, self._d1, self._b1
         for a in range(self.n_arms):
             if on[a]:
                 f, df, _ = _force_one(q0[a][0], q0[a][1], v[a], h, r_d, l, g1, g2)
-                df = max(df, 0.0)
-                damping[a, 1], bias[a, 1] = df, df * v[a] - f
+                df = 0.0 if 0.0 > df else df  # max(df, 0.0)
+                d1[a], b1[a] = df, df * v[a] - f
             else:
-                damping[a, 1] = bias[a, 1] = 0.0
+                d1[a] = b1[a] = 0.0
+        self.applied.damping[0, :, 1] = d1
+        self.applied.bias[0, :, 1] = b1
         return self.applied
 
     def settle(self, after: Observation, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -220,8 +225,8 @@ class PerArm(_Law):
         """:meth:`settle` of one induction, in floats and lists (the same decisions)."""
         g1, g2, l = self._g
         h, r_d, q0, v, on, flipped = self._h1, self._rd1, self._q01, self._v1, self._on1, self._fl1
-        damping, bias = self.applied.damping[0].tolist(), self.applied.bias[0].tolist()
-        k = self.k[0]
+        damping, bias = self._d1, self._b1
+        k = []
         redo, cycled = False, self._cycled1
         tol = max(self.tol_cm_per_h, self.rel_tol * abs(r_d))
         for a, v1 in enumerate(after.qdot[0, :, 1].tolist()):
@@ -233,32 +238,43 @@ class PerArm(_Law):
             flip = wrong and not flipped[a]
             if was_on and not wrong:
                 f, _, per_e = _force_one(q0[a][0], q0[a][1], v1, h, r_d, l, g1, g2)
-                if abs(bias[a][1] - damping[a][1] * v1 + f) / max(per_e, 1e-300) > tol:
+                if abs(bias[a] - damping[a] * v1 + f) / (1e-300 if 1e-300 > per_e else per_e) > tol:
                     v[a] = v1
                     redo = True
             on[a] = (e > 0.0) if flip else (was_on and not clamp)
-            flipped[a] = flipped[a] or flip or clamp
+            if flip or clamp:
+                flipped[a] = True
             cycled = cycled or cycling
             redo = redo or flip or clamp
-            k[a, 0], k[a, 1] = (g1 * e, g2 * e) if (on[a] and e > 0.0) else (0.0, 0.0)
+            k.append((g1 * e, g2 * e) if (on[a] and e > 0.0) else (0.0, 0.0))
+        self.k[0] = k
         self._tries1 += 1
         if redo and self._tries1 >= self.max_tries - 1:  # accepted as it is (as in settle)
             redo, cycled = False, True
-        self._cycled1, self.on[0] = cycled, on  # (on: the array snapshot() reads)
+        self._cycled1 = cycled
         if not redo:
-            self.discontinuities[0] += cycled
-            self._fl1, self._cycled1, self.fresh[0], self._tries1 = [False] * self.n_arms, False, True, 0
+            if cycled:
+                self.discontinuities[0] += 1
+            self._fl1, self._cycled1, self._fresh1, self._tries1 = [False] * self.n_arms, False, True, 0
         return self.k, (_REDO if redo else _DONE)
 
+    def arms_on(self) -> np.ndarray:
+        """Which arms' springs are on (not clamped) in the step being taken (nsim x n_arms)."""
+        return np.array([self._on1]) if self.one else self.on.copy()
+
     def snapshot(self) -> object:
+        if self.one:
+            return list(self._on1), int(self.discontinuities[0])
         return self.on.copy(), self.discontinuities.copy()
 
     def restore(self, snapshot: object, ids: np.ndarray) -> None:
         on, disc = snapshot  # type: ignore[misc]
+        if self.one:  # the step starts again, its scratch in floats too
+            self._on1[:], self.discontinuities[0] = on, disc
+            self._fl1, self._cycled1, self._tries1, self._fresh1 = [False] * self.n_arms, False, 0, True
+            return
         self.on[ids], self.discontinuities[ids] = on[ids], disc[ids]
         self.fresh[ids] = True
-        if self.one:  # the step's scratch in floats starts again too
-            self._fl1, self._cycled1, self._tries1 = [False] * self.n_arms, False, 0
 
 
 class Shared(_Law):
