@@ -409,10 +409,14 @@ def speed_sweep(stamp: Callable[..., dict], against: str | None, repeats: int) -
     got = bench_runs("bench_sweep.py", [], against, repeats)
     keys = ("loop_per_min", "batch_per_min", "ratio", "batch_cpu_per_wall")
     rows = [{"tree": tree, **{k: median(runs, k) for k in keys}} for tree, runs in got.items()]
-    write_table("speed_sweep", [("tree", "tree"), ("loop_per_min", "plain loop [inductions/min]", ".0f"),
-                                ("batch_per_min", "batched, 64 [inductions/min]", ".0f"),
-                                ("ratio", "batched / loop", ".2f"),
-                                ("batch_cpu_per_wall", "batch CPU / wall", ".2f")], rows,
+    columns = [("tree", "tree"), ("loop_per_min", "plain loop [inductions/min]", ".0f"),
+               ("batch_per_min", "batched, 64 [inductions/min]", ".0f"),
+               ("ratio", "batched / own loop", ".2f")]
+    if against:  # the issue's measure: against the plain loop of the tree before
+        for row in rows:
+            row["vs_before"] = row["batch_per_min"] / rows[0]["loop_per_min"]
+        columns.append(("vs_before", f"batched / {against}'s loop", ".2f"))
+    write_table("speed_sweep", columns + [("batch_cpu_per_wall", "batch CPU / wall", ".2f")], rows,
                 "benchmarks/bench_sweep.py", stamp(),
                 notes=f"Full model, 30 mL balloon, 7 h max, traction over 4.5-5.3 N, medians of "
                       f"{repeats} runs{versus(against)}; {machine(load)}.", runs=got)

@@ -71,13 +71,18 @@ def solve_reference(p, scenario: str = "pin"):
     return reference.solve(Induction(p, scenario))
 
 
-def simulate_many(params, scenario: str = "pin", model: str = "quarter"):
+def simulate_many(params, scenario: str = "pin", model: str = "quarter", workers: int = 1):
     """``cervixmj.batch.simulate_many`` of the parameter sets ``params``, all in ``scenario``
-    on ``model``."""
+    on ``model``, in ``workers`` processes where the tree can (one process otherwise)."""
+    import inspect
+
     from cervixmj.batch import simulate_many as batched
 
     try:
         from cervixmj.induction import Induction
     except ImportError:
         return batched(params, scenario, model)
-    return batched([Induction(p, scenario, model) for p in params])
+    inductions = [Induction(p, scenario, model) for p in params]
+    if "workers" in inspect.signature(batched).parameters:
+        return batched(inductions, workers=workers)
+    return batched(inductions)

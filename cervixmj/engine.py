@@ -159,6 +159,14 @@ class Single:
         """Simulated time of each induction (MuJoCo sets it back to 0 when it resets a run)."""
         return np.array([self.data.time])
 
+    def alone(self, i: int) -> Single:
+        """Induction i on an engine of its own (see Batched.alone): this one."""
+        return self
+
+    def adopt(self, i: int, solo: Single) -> None:
+        """Take back induction i's state from ``alone(i)``: here, it never left."""
+        return None
+
 
 class Batched:
     """Inductions of one model structure, one compiled model each, on ``mujoco.batch``."""
@@ -182,6 +190,7 @@ class Batched:
         self.timestep = np.array([m.opt.timestep for m in models])
         self.substeps = np.ones(self.nsim, dtype=int)
         self.steps = np.zeros(self.nsim, dtype=int)  # MuJoCo steps per induction, probes included
+        self._split = np.ones(self.nsim, dtype=int)  # the substeps each model's timestep is set for
         self._start = self._saved.copy()
 
     def save(self, ids: np.ndarray) -> None:
@@ -201,18 +210,20 @@ class Batched:
         split = ids & (self.substeps > 1)
         whole = ids & ~split
         if whole.any():  # the common case: no model touched
+            self._split_timestep(whole, 1)
             self.batch.step(whole)
         for m in (np.unique(self.substeps[split]) if split.any() else ()):
             group = ids & (self.substeps == m)
             self._split_timestep(group, int(m))
             self.batch.step(group)
-            self._split_timestep(group, 1)
         self.steps[ids] += 1
 
     def _split_timestep(self, group: np.ndarray, m: int) -> None:
-        """The inductions ``group`` step at their timestep / m (m = 1: their own again)."""
-        for i in np.nonzero(group)[0]:
+        """The inductions ``group`` step at their timestep / m from now on (a model keeps its
+        last split until the next: the loop splits a run of steps alike)."""
+        for i in np.nonzero(group & (self._split != m))[0].tolist():
             self._models[i].opt.timestep = self.timestep[i] / m
+            self._split[i] = m
 
     def set_passive(self, springs: Springs, passive: Passive, ids: np.ndarray) -> None:
         rows = np.nonzero(ids)[0]
@@ -223,3 +234,21 @@ class Batched:
 
     def clock(self) -> np.ndarray:
         return self._time
+
+    def alone(self, i: int) -> Single:
+        """Induction i on a :class:`Single` of its model, from its marked state, with its
+        substeps and the law's bias: for a run of steps of one induction (the loop's replay
+        of a split step), which the batch would take at its per-call cost. The same
+        arithmetic: mujoco.batch is bit-identical to one MjData a simulation."""
+        self._split_timestep(np.arange(self.nsim) == i, 1)  # (Single splits from the model's own)
+        solo = Single([self._models[i]])
+        solo._passives = self._passives[i]  # (its own dampings: the model holds the law's now)
+        solo._start[:] = solo._saved[:] = self._start[i]
+        solo._bias[:] = self._bias[i]
+        solo.substeps[0] = self.substeps[i]
+        return solo
+
+    def adopt(self, i: int, solo: Single) -> None:
+        """Induction i's state and step count from ``solo`` (an :meth:`alone` of it) again."""
+        mujoco.mj_getState(solo.model, solo.data, self.batch.state[i], _STATE)
+        self.steps[i] += solo.steps[0]

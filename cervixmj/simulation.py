@@ -271,17 +271,18 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         """End induction i's split step at the substep in which ``event`` happened, so that
         its last row is the state then (not the arms' recoil in the rest of the step)."""
         m = int(engine.substeps[i])
-        states, only = [], np.arange(nsim) == i
+        states, solo, me = [], engine.alone(i), np.ones(1, dtype=bool)
         for j in range(1, m + 1):  # again from the step's start, with each substep's law
-            engine.set_passive(springs, Passive.unstack(substep_passive[:, j - 1]), only)
+            solo.set_passive(springs, Passive.unstack(substep_passive[i:i + 1, j - 1]), me)
             if j == 1:
-                engine.rewind(only)
+                solo.rewind(me)
             else:
-                engine.save(only)
-            engine.step(only)
-            states.append(binding.state(engine.qpos[i:i + 1], engine.sensordata[i:i + 1])[0])
+                solo.save(me)
+            solo.step(me)
+            states.append(binding.state(solo.qpos, solo.sensordata)[0])
             if binding.check(states[-1], float(t[i]), params[i]) == event:
                 break
+        engine.adopt(i, solo)
         rates[0] = engine.qvel[:, dof_p1] * to_cm_per_h
         ended = t.copy()
         ended[i] = t[i] - h[i] + j * h[i] / m
