@@ -443,6 +443,35 @@ def speed_render(stamp: Callable[..., dict], repeats: int) -> None:
                       f"count; {machine(load)}.", runs=runs)
 
 
+def ripening(stamp: Callable[..., dict]) -> None:
+    """The ripening law's defaults under the loads it is judged with (docs/laws.md)."""
+    from cervixmj import simulate
+    from cervixmj.induction import Induction
+    from cervixmj.params import defaults
+
+    base = defaults("full").replace(tissue_law="ripening", device="deformable_balloon",
+                                    balloon_fill_ml=30.0, max_time_h=24.0)
+    g = base.gravity_m_per_s2
+    cases = [("0.25 kg weight", dict(traction_total_N=0.25 * g)), ("0.5 kg weight", {}),
+             ("1 kg weight", dict(traction_total_N=1.0 * g)),
+             ("taped, 0.5 kg tension", dict(traction_mode="taped")),
+             ("no traction", dict(traction_total_N=0.0)),
+             ("no device, no traction (tip)", dict(device="tip", traction_total_N=0.0, max_time_h=10.0))]
+    rows = []
+    for name, changes in cases:
+        say(f"ripening: {name}")
+        s = simulate(Induction(base.replace(**changes), "pin", "full")).summary
+        rows.append({"load": name, "end_reason": s["end_reason"], "end_time_h": s["end_time_h"],
+                     "dilation_cm": s.get("dilation_at_expulsion_cm", s["final_dilation_cm"]),
+                     "peak_contact_force_N": s.get("peak_contact_force_N")})
+    write_table("ripening", [("load", "load"), ("end_reason", "end"), ("end_time_h", "end [h]", ".2f"),
+                             ("dilation_cm", "dilation at the end [cm]", ".2f"),
+                             ("peak_contact_force_N", "peak contact force [N]", ".1f")], rows,
+                "cervixmj.simulate, full model, tissue_law = ripening (defaults, not fitted)", stamp(),
+                notes=f"Deformable 30 mL balloon unless said, max_time_h 24 (tip: 10), tether "
+                      f"{base.tether_stiffness_N_per_m:g} N/m.")
+
+
 def versions(stamp: Callable[..., dict]) -> None:
     row = {"Python": platform.python_version(), **{n: importlib.metadata.version(n) for n in NAMED}}
     write_table("versions", [(n, n) for n in row], [row],
@@ -452,8 +481,8 @@ def versions(stamp: Callable[..., dict]) -> None:
 
 # ---------------------------------------------------------------- main
 
-PARTS = ("versions", "paper", "balloons", "sobol", "speed_induction", "speed_realtime", "speed_sweep",
-         "speed_render")
+PARTS = ("versions", "paper", "balloons", "ripening", "sobol", "speed_induction", "speed_realtime",
+         "speed_sweep", "speed_render")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -480,7 +509,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return make_stamp(commit, dirty, packages)
 
     jobs = {"versions": lambda: versions(stamp), "paper": lambda: paper(stamp),
-            "balloons": lambda: balloons(stamp), "sobol": lambda: sobol(stamp),
+            "balloons": lambda: balloons(stamp), "ripening": lambda: ripening(stamp),
+            "sobol": lambda: sobol(stamp),
             "speed_induction": lambda: speed_induction(stamp, args.against, args.repeats),
             "speed_realtime": lambda: speed_realtime(stamp, args.repeats),
             "speed_sweep": lambda: speed_sweep(stamp, args.against, args.repeats),

@@ -65,7 +65,7 @@ def plan(config: Mapping[str, Any] | None) -> tuple[list[dict[str, Any]], list[f
     if unknown:
         raise ParameterError(f"[balloons] key {sorted(unknown)[0]!r}: expected geometries, traction_kg, "
                              "tissue_laws")
-    tissue_laws = table.get("tissue_laws", list(laws.REGISTRY))
+    tissue_laws = table.get("tissue_laws", [n for n in laws.REGISTRY if laws.get(n).compared])
     if not isinstance(tissue_laws, list) or not tissue_laws or not all(
             isinstance(name, str) and name in laws.REGISTRY for name in tissue_laws):
         raise ParameterError(f"[balloons] tissue_laws = {tissue_laws!r}: must be a non-empty list of "

@@ -36,6 +36,12 @@ CORE: tuple[Param, ...] = (
     _paper("pin_damping", "N m s/rad", "B1 at the pin joint R1", Bounds(0.0, 1e4, True)),
     _paper("slide_damping", "N s/m", "B2 at the lateral slide P1", Bounds(0.0, 1e6)),
     _paper("traction_total_N", "N", "catheter traction; a quarter per arm", Bounds(0.0, 100.0)),
+    param("traction_mode", "weight", "", "weight: a hanging weight, its pull constant; taped: "
+          "the catheter taped to the thigh under tension traction_total_N, an elastic tether "
+          "whose pull falls by tether_stiffness_N_per_m per m the device descends",
+          Bounds(choices=("weight", "taped"))),
+    param("tether_stiffness_N_per_m", 100.0, "N/m", "taped traction: the tether's stiffness "
+          "(catheter and tape; a placeholder to be calibrated, docs/laws.md)", Bounds(0.0, 1e5, True)),
     _paper("gravity_m_per_s2", "m/s^2", "gravity magnitude, acting along the traction",
            Bounds(0.0, 20.0)),
     _paper("traction_ramp_s", "s", "half-cosine ramp of the traction from 0 to full",
@@ -114,6 +120,14 @@ class _Derived:
         _check_sizes(self)
         devices.get(self.device).check(self)
         laws.get(self.tissue_law).check(self)
+        if self.traction_mode == "taped":
+            if not devices.get(self.device).tethered:
+                raise ParameterError(f"parameter traction_mode = 'taped': device = {self.device!r} "
+                                     "has no position along the canal for a tether to hold; use "
+                                     "a balloon device or traction_mode = 'weight'")
+            if self.traction_total_N <= 0.0:
+                raise ParameterError("parameter traction_total_N = 0: a taped tether needs a "
+                                     "tension; must be in (0, 100] with traction_mode = 'taped'")
 
     @property
     def wall_thickness_m(self) -> float:

@@ -58,7 +58,8 @@ class Layout:
         self.device = devices.get(p.device)
         self.binding = self.device.bind(model, variant)
         widths = {"t": 1, "qpos": model.nq, "rate": self.n_arms, "desired": 1,
-                  "k1": self.n_arms, "k2": self.n_arms, "device": len(self.binding.state_names)}
+                  "k1": self.n_arms, "k2": self.n_arms, "device": len(self.binding.state_names),
+                  "traction": 1}
         self.blocks, start = {}, 0
         for name, width in widths.items():
             self.blocks[name] = slice(start, start + width)
@@ -173,6 +174,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     one = engine_type is Single
     b_t, b_q, b_rate, b_des, b_k1, b_k2, b_dev = (blocks[name] for name in (
         "t", "qpos", "rate", "desired", "k1", "k2", "device"))
+    b_pull = blocks["traction"].start
     has_state = b_dev.stop > b_dev.start
     rates = [np.zeros((nsim, layout.n_arms))]  # the arms' radius rates after the latest step
     qadr, contact, block = layout.qadr, layout.arm_contact, layout.arm_block
@@ -246,7 +248,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         device's state now, as computed once after the step."""
         if one:  # the same values, written into one row (numpy's overhead is most of it)
             row = rows[0, n]
-            row[0], row[b_des.start] = t[0], desired[0]
+            row[0], row[b_des.start], row[b_pull] = t[0], desired[0], pulled[0][0]
             row[b_q] = engine.qpos[0]
             row[b_rate] = rates[0][0]
             row[b_k1] = k[0, :, 0]
@@ -258,6 +260,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
             return
         row = rows[only, n]
         row[:, b_t] = t[only, None]
+        row[:, b_pull] = pulled[0][only]
         row[:, b_q] = engine.qpos[only]
         row[:, b_rate] = rates[0][only]
         row[:, b_des] = desired[only, None]
@@ -306,9 +309,13 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
             results[i] = error
         on_finished(sum(r is not None for r in results))
 
-    # The inputs of every step at once: the ramps are functions of time alone.
+    # The inputs of every step at once: the ramps are functions of time alone; a taped
+    # catheter's pull falls as the device descends, by the state after the step before.
     t_steps = np.arange(max(n_max) + 1)[:, None] * h[None, :]
-    traction = binding.share * control.traction_N(inputs, t_steps)
+    traction = control.traction_N(inputs, t_steps)
+    taped = np.array([p.traction_mode == "taped" for p in params])
+    tether = np.array([p.tether_stiffness_N_per_m for p in params])
+    pulled = [traction[0]]  # the whole catheter pull of the step being taken [N]
     law.plan(t_steps)
     desired_steps = law.desired_cm_per_h(t_steps)
     first = binding.state(engine.qpos, engine.sensordata) if has_state else None
@@ -324,10 +331,15 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         n += 1
         ids = everyone if one else running.copy()
         t = t_steps[n]
+        pull = traction[n]
+        if taped.any():
+            fell = binding.descent_m(rows[:, 0, b_dev], rows[:, n - 1, b_dev])
+            pull = np.where(taped, np.maximum(pull - tether * np.maximum(fell, 0.0), 0.0), pull)
+        pulled[0] = pull
         if one:
-            ctrl[0, actuators] = traction[n, 0]
+            ctrl[0, actuators] = binding.share * pull[0]
         else:
-            ctrl[:, actuators] = traction[n, :, None]
+            ctrl[:, actuators] = binding.share * pull[:, None]
         engine.save(ids)
         desired = desired_steps[n]
         memory = law.snapshot() if binding.refines else None
@@ -528,7 +540,7 @@ def finish(layout: Layout, p: Params, scenario: str, log: np.ndarray, end_reason
         "desired_rate_cm_per_h": 2.0 * at("desired")[:, 0],
         "k1_Nm_per_rad": k1.mean(axis=1),
         "k2_N_per_m": k2.mean(axis=1),
-        "traction_N": control.traction_N(p, t),  # the whole catheter pull, in every model
+        "traction_N": at("traction")[:, 0],  # the whole catheter pull, in every model
         "theta_R1_rad": theta.mean(axis=1),
         # Eq. 4 rows 1-2 (lengths): how far the worst arm's loop is from closed.
         "closure_error_cm": 100.0 * np.hypot(residual[0], residual[1]).max(axis=1),

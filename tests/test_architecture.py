@@ -32,7 +32,7 @@ def test_no_branch_on_a_model_device_or_law_name():
         if path.name in ENTRY_FILES or path.parent.name in ("devices", "laws"):
             continue
         for n, line in enumerate(path.read_text().splitlines(), 1):
-            if branch.search(line) or "traction_mode" in line:
+            if branch.search(line):  # (traction_mode once named the device; now weight or taped)
                 found.append(f"{path.relative_to(PACKAGE)}:{n}: {line.strip()}")
     assert not found, "\n".join(found)
 

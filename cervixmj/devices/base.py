@@ -62,6 +62,12 @@ class Binding:
         has no check of its own)."""
         return np.full(states.shape[0], type(self).check is not Binding.check)
 
+    def descent_m(self, start: np.ndarray, now: np.ndarray) -> np.ndarray:
+        """Per induction (rows of the state at the start and now): how far the device has
+        moved down the canal, which shortens a taped catheter's stretched tether. Only a
+        device whose ``tethered`` says so has one."""
+        raise NotImplementedError(f"{type(self).__name__} has no position along the canal")
+
     def event_time(self, t_s: np.ndarray, state: np.ndarray, p: Params) -> float:
         """When, within the last step, the end event of :meth:`check` happened."""
         return float(t_s[-1])
@@ -111,6 +117,9 @@ class Device(ABC):
     #: summary fields it adds to the balloons table (balloons.py), in order; a device with
     #: none is not one that ``cervixmj balloons`` compares
     table_columns: tuple[str, ...] = ()
+    #: whether a taped catheter's tether can hold it (``traction_mode = "taped"``): its
+    #: binding knows how far it has moved down the canal (Binding.descent_m)
+    tethered: bool = False
     #: its rows in the balloons comparison's default set (parameter values; balloons.py)
     table_geometries: tuple[Mapping[str, Any], ...] = ()
 

@@ -155,6 +155,9 @@ class BalloonBinding(Binding):
     def event_time(self, t_s: np.ndarray, state: np.ndarray, p: Params) -> float:
         return crossing_time(t_s, -state[:, 2], p.cervix_length_cm / 100.0)
 
+    def descent_m(self, start: np.ndarray, now: np.ndarray) -> np.ndarray:
+        return start[:, 2] - now[:, 2]  # the centre's fall (z up the canal)
+
     def columns(self, state: np.ndarray) -> dict[str, np.ndarray]:
         return {"balloon_x_cm": 100 * state[:, 0], "balloon_y_cm": 100 * state[:, 1],
                 "balloon_z_cm": 100 * state[:, 2], "contact_force_N": state[:, 3],
@@ -239,6 +242,7 @@ class RigidBalloon(Device):
         Slider("traction_angle_deg", "pull angle", -45.0, 45.0, "%.0f deg"),
     )
     label = Marker("Balloon", "balloon")
+    tethered = True
     table_columns = ("expulsion_time_h", "dilation_at_expulsion_cm", "balloon_width_at_passage_cm",
                      "balloon_length_at_expulsion_cm", "max_volume_error_pct", "peak_contact_force_N",
                      "peak_arm_contact_force_N")

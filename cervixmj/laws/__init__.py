@@ -13,7 +13,7 @@ it to ``REGISTRY`` below, or, from another package, declare it as an entry point
 
 from __future__ import annotations
 
-from cervixmj.laws import rate_feedback, schedule
+from cervixmj.laws import rate_feedback, ripening, schedule
 from cervixmj.laws.base import LawRun, Observation, Passive, TissueLaw
 from cervixmj.parameter import Param
 from cervixmj.registry import Registry
@@ -22,7 +22,8 @@ __all__ = ["PAPER_LAW", "REGISTRY", "LawRun", "Observation", "Passive", "TissueL
            "register"]
 
 REGISTRY: Registry[TissueLaw] = Registry(
-    "tissue_law", TissueLaw, lambda: (rate_feedback.LAW, schedule.LAW), group="cervixmj.tissue_laws")
+    "tissue_law", TissueLaw, lambda: (rate_feedback.LAW, schedule.LAW, ripening.LAW),
+    group="cervixmj.tissue_laws")
 
 #: The paper's law (rate feedback, Eqs. 7-8): the ``tissue_law`` parameter's default, the
 #: law that ``reproduce`` and the reference ODE solve, and the one the phantom's controller runs.

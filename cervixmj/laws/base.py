@@ -152,6 +152,9 @@ class TissueLaw(ABC):
     #: whether an accelerated (time-compressed) run may take it (phantom/scaling.py): every
     #: time it carries is a core parameter that scaling rescales (gains, ramps, the rate)
     compressible: bool = False
+    #: whether ``cervixmj balloons`` compares the devices under it by default (its
+    #: [balloons] tissue_laws may still name any law)
+    compared: bool = True
 
     def check(self, p: Params) -> None:
         """Raise ParameterError for values this law cannot use (called on every Params)."""
