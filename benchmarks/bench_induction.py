@@ -21,7 +21,7 @@ import argparse
 import json
 import statistics
 
-from turns import THIS_TREE, in_turns, simulate, solve_reference
+from turns import THIS_TREE, in_turns, like_before, simulate, solve_reference
 
 
 def cases() -> dict:
@@ -34,17 +34,17 @@ def cases() -> dict:
         out[f"quarter {scenario} MuJoCo"] = lambda s=scenario: simulate(q, s)
         out[f"quarter {scenario} reference"] = lambda s=scenario: solve_reference(q, s)
     for fill in (30.0, 80.0):
-        f = defaults("full").replace(balloon_fill_ml=fill)
+        f = like_before(defaults("full").replace(balloon_fill_ml=fill))
         out[f"full {fill:g} mL"] = lambda f=f: simulate(f, "pin", "full")
     from cervixmj import devices
     from cervixmj.laws import schedule
 
     if hasattr(schedule, "schedule_path"):  # the paper's tissue ships with the tree
-        t = defaults("full").replace(tissue_law="schedule")
+        t = like_before(defaults("full").replace(tissue_law="schedule"))
         out["full 30 mL paper's tissue"] = lambda: simulate(t, "pin", "full")
     if "deformable_balloon" in devices.REGISTRY:
         for fill in (30.0, 60.0, 80.0):
-            d = defaults("full").replace(device="deformable_balloon", balloon_fill_ml=fill)
+            d = like_before(defaults("full").replace(device="deformable_balloon", balloon_fill_ml=fill))
             out[f"full {fill:g} mL deformable"] = lambda d=d: simulate(d, "pin", "full")
     return out
 

@@ -21,7 +21,7 @@ import statistics
 import time
 
 import numpy as np
-from turns import simulate, simulate_many  # either tree's API: --against in make results
+from turns import like_before, simulate, simulate_many  # either tree's API: --against in make results
 
 from cervixmj.params import defaults
 
@@ -55,7 +55,8 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print the medians as one JSON line")
     args = ap.parse_args()
     tractions = np.linspace(4.5, 5.3, args.n)
-    params = [defaults("full").replace(max_time_h=7.0, traction_total_N=float(f)) for f in tractions]
+    params = [like_before(defaults("full").replace(max_time_h=7.0, traction_total_N=float(f)))
+              for f in tractions]
     simulate(params[0], "pin", "full")  # warm-up
     runs = [measure(params, args.loop, args.workers) for _ in range(args.repeats)]
     m = {k: statistics.median(r[k] for r in runs) for k in runs[0]}

@@ -44,6 +44,14 @@ def in_turns(rev: str, script: str, arguments: Callable[[bool], list[str]], roun
     return got
 
 
+def like_before(p):
+    """``p`` as the tree before would run it: stopping at expulsion (a newer tree goes on
+    for the recoil, ``post_expulsion_h``), so that both trees take the same steps."""
+    from cervixmj.params import PARAMS
+
+    return p.replace(post_expulsion_h=0.0) if "post_expulsion_h" in PARAMS else p
+
+
 # --- the same call on either tree ----------------------------------------------------------
 # The scripts that measure a revision in turns run it on that revision's cervixmj too, which
 # may be older than the Induction (cervixmj/induction.py): these two call whichever API the

@@ -159,6 +159,10 @@ class Single:
         """Simulated time of each induction (MuJoCo sets it back to 0 when it resets a run)."""
         return np.array([self.data.time])
 
+    def model_of(self, i: int) -> mujoco.MjModel:
+        """Induction i's compiled model (a device released changes it)."""
+        return self.model
+
     def alone(self, i: int) -> Single:
         """Induction i on an engine of its own (see Batched.alone): this one."""
         return self
@@ -234,6 +238,9 @@ class Batched:
 
     def clock(self) -> np.ndarray:
         return self._time
+
+    def model_of(self, i: int) -> mujoco.MjModel:
+        return self._models[i]
 
     def alone(self, i: int) -> Single:
         """Induction i on a :class:`Single` of its model, from its marked state, with its

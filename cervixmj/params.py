@@ -57,6 +57,9 @@ CORE: tuple[Param, ...] = (
            Bounds(0.0, 1e9)),
     _paper("max_time_h", "h", "the run stops here unless full dilation comes first",
            Bounds(0.0, 100.0, True)),
+    param("post_expulsion_h", 0.5, "h", "after the device's end event (expulsion) the run goes on "
+          "this long with the device gone, for the recoil (dilation_after_expulsion_cm); 0 stops "
+          "at passage", Bounds(0.0, 24.0)),
     param("timestep_s", 10.0, "s", "MuJoCo timestep; accuracy vs the reference in "
           "docs/numerics.md", Bounds(1e-4, 60.0)),
     param("min_substep_s", 0.005, "s", "the finest split of a step that a device cannot take "

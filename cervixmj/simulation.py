@@ -160,10 +160,17 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
                        for p in params])  # most substeps: a power of two
     split = np.zeros(nsim, dtype=int)  # steps taken in substeps
     n_max = [max(1, int(np.ceil(p.max_time_h * 3600.0 / p.timestep_s - 1e-9))) for p in params]
+    # after an end event of the device (expulsion) a run goes on this many steps without it
+    releases = type(binding).release is not devices.Binding.release  # (else it stops there)
+    post = [int(np.ceil(p.post_expulsion_h * 3600.0 / p.timestep_s - 1e-9)) if releases else 0
+            for p in params]
+    released = np.zeros(nsim, dtype=bool)  # the device gone: no contact, weight or pull
+    event_rows = [0] * nsim  # the row of each induction's end event (post phase: its start)
     stop_p1 = [kinematics.p1_at_dilation(p.full_dilation_cm, p.initial_opening_m)
                if "full_dilation" in variant.end_conditions else math.inf for p in params]
     inputs = control.stacked(params, "traction_total_N", "traction_ramp_s")
-    rows = np.zeros((nsim, max(n_max) + 1, layout.width))  # every induction's per-step log
+    longest = max(n + m for n, m in zip(n_max, post))
+    rows = np.zeros((nsim, longest + 1, layout.width))  # every induction's per-step log
     n_rows = np.ones(nsim, dtype=int)
     results: list[Trajectory | Exception | None] = [None] * nsim
     end_reason = ["max_time"] * nsim
@@ -300,18 +307,20 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         if error is None:
             error = physical_bounds(layout, params[i], log)
         if error is None:
-            run = finish(layout, params[i], scenario, log, end_reason[i], wall,
+            held = log[: event_rows[i] + 1] if released[i] else log  # the induction until its end
+            run = finish(layout, params[i], scenario, held, end_reason[i], wall,
                          engine.steps[i] / max(n_rows[i] - 1, 1), int(law.discontinuities[i]))
             run.summary["mujoco_warnings"] = sorted(set(messages))
             run.summary["split_steps"] = int(split[i])
-            results[i] = layout.binding.verify(params[i], run.columns, run.summary) or run
+            error = layout.binding.verify(params[i], run.columns, run.summary)
+            results[i] = error or (after_release(layout, params[i], run, log) if released[i] else run)
         else:
             results[i] = error
         on_finished(sum(r is not None for r in results))
 
     # The inputs of every step at once: the ramps are functions of time alone; a taped
     # catheter's pull falls as the device descends, by the state after the step before.
-    t_steps = np.arange(max(n_max) + 1)[:, None] * h[None, :]
+    t_steps = np.arange(longest + 1)[:, None] * h[None, :]
     traction = control.traction_N(inputs, t_steps)
     taped = np.array([p.traction_mode == "taped" for p in params])
     tether = np.array([p.tether_stiffness_N_per_m for p in params])
@@ -335,6 +344,8 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         if taped.any():
             fell = binding.descent_m(rows[:, 0, b_dev], rows[:, n - 1, b_dev])
             pull = np.where(taped, np.maximum(pull - tether * np.maximum(fell, 0.0), 0.0), pull)
+        if released.any():
+            pull = np.where(released, 0.0, pull)
         pulled[0] = pull
         if one:
             ctrl[0, actuators] = binding.share * pull[0]
@@ -350,8 +361,8 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         state = binding.state(engine.qpos, engine.sensordata) if has_state else None
         if binding.refines:
             k, failed, state = split_steps(engine, law, binding, rows[:, n - 1, b_dev], state,
-                                           ids & ~failed, finest, (t, take), memory, k, failed,
-                                           marked)
+                                           ids & ~failed & ~released, finest, (t, take), memory, k,
+                                           failed, marked)
         record(n, ids & ~failed, t, desired, k, state)
         device_now[0] = rows[:, n, b_dev]
         if binding.refines:
@@ -369,7 +380,10 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
             opening = (np.add.reduce(engine.qpos[:, dof_p1], axis=1) / layout.n_arms).tolist()
         asks = binding.may_end(rows[:, n, b_dev]).tolist() if checks else [False] * nsim
         for i in live.copy():
-            if failed[i]:
+            if released[i] and not failed[i]:  # after its end event: the recoil, to its end
+                if n >= n_max[i]:
+                    stop(i)
+            elif failed[i]:
                 stop(i, RuntimeError(f"controller did not converge at t = {t[i]:.0f} s (timestep_s = "
                                      f"{h[i]:g}); use a smaller timestep"))
             elif reset[i]:
@@ -388,7 +402,12 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
                     if state in layout.device.events and engine.substeps[i] > 1:
                         shorten(i, state, t, desired, k)
                     end_reason[i] = state
-                    stop(i)
+                    if state in layout.device.events and post[i]:  # on without the device
+                        released[i], event_rows[i], n_max[i] = True, n, n + post[i]
+                        binding.release(engine.model_of(i))
+                        engine.substeps[i] = 1
+                    else:
+                        stop(i)
                 elif n >= n_max[i]:
                     stop(i)
             if not running[i]:
@@ -508,6 +527,20 @@ def _end_state(opening_m: float, device_state: np.ndarray, binding: devices.Bind
     return "full_dilation" if opening_m >= stop_p1 else None
 
 
+def after_release(layout: Layout, p: Params, run: Trajectory, log: np.ndarray) -> Trajectory:
+    """The run of an induction that went on after its device's end event (``log``: every
+    step, the event's row within): its summary until the event, with the dilation at the
+    end and the recoil since the event; its columns and qpos to the end."""
+    end_s = float(log[-1, 0])
+    t = sample_times(end_s, p.sample_interval_s)
+    columns, qpos = sampled(layout, p, log, t)
+    at_event = run.summary["dilation_at_expulsion_cm"]
+    after = float(columns["dilation_cm"][-1])
+    summary = dict(run.summary, dilation_after_expulsion_cm=after, recoil_cm=at_event - after,
+                   post_expulsion_h=(end_s - run.summary["end_time_h"] * 3600.0) / 3600.0)
+    return Trajectory(columns, summary, run.induction, qpos=qpos)
+
+
 def finish(layout: Layout, p: Params, scenario: str, log: np.ndarray, end_reason: str,
            wall_s: float, probes_per_step: float, discontinuities: int = 0) -> Trajectory:
     """From one induction's per-step log to its Trajectory (columns, summary, qpos)."""
@@ -520,6 +553,29 @@ def finish(layout: Layout, p: Params, scenario: str, log: np.ndarray, end_reason
     elif end_reason in layout.device.events:
         end_s = layout.binding.event_time(t_log, log[:, blocks["device"]], p)
     t = sample_times(end_s, p.sample_interval_s)
+    columns, qpos = sampled(layout, p, log, t)
+    # Peaks while the device is held: the step of its end event is shorter than a step.
+    held = slice(0, len(log) - 1 if end_reason in layout.device.events else len(log))
+    k1_log, k2_log = log[held, blocks["k1"]], log[held, blocks["k2"]]
+    summary = summarize(columns, model=variant.name, scenario=scenario, params=p, end_time_s=end_s,
+                        end_reason=end_reason, max_k1=k1_log.max(), max_k2=k2_log.max(),
+                        wall_time_s=wall_s, solver="mujoco")
+    summary["max_closure_error_cm"] = float(columns["closure_error_cm"].max())
+    summary["controller_probes_per_step"] = probes_per_step
+    # Steps where the law had no exact solution because the mechanics jumped (laws/).
+    summary["controller_discontinuities"] = discontinuities
+    if variant.per_arm_outputs:
+        for k in range(layout.n_arms):
+            summary[f"max_k1_Nm_per_rad_arm{k}"] = float(k1_log[:, k].max())
+            summary[f"max_k2_N_per_m_arm{k}"] = float(k2_log[:, k].max())
+    summary.update(layout.binding.summary(log[:, blocks["device"]], held, columns, end_reason, end_s, p))
+    return Trajectory(columns, summary, Induction(p, scenario, variant.name), qpos=qpos)
+
+
+def sampled(layout: Layout, p: Params, log: np.ndarray, t: np.ndarray
+            ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The output columns and joint positions at times ``t`` from a per-step log."""
+    blocks, variant, t_log = layout.blocks, layout.variant, log[:, 0]
     qpos = interpolate_qpos(layout.model, t_log, log[:, blocks["qpos"]], t)
 
     def at(block: str) -> np.ndarray:
@@ -553,22 +609,7 @@ def finish(layout: Layout, p: Params, scenario: str, log: np.ndarray, end_reason
             columns[f"k1_Nm_per_rad_arm{k}"] = k1[:, k]
             columns[f"k2_N_per_m_arm{k}"] = k2[:, k]
     columns.update(layout.binding.columns(at("device")))
-    # Peaks while the device is held: the step of its end event is shorter than a step.
-    held = slice(0, len(log) - 1 if end_reason in layout.device.events else len(log))
-    k1_log, k2_log = log[held, blocks["k1"]], log[held, blocks["k2"]]
-    summary = summarize(columns, model=variant.name, scenario=scenario, params=p, end_time_s=end_s,
-                        end_reason=end_reason, max_k1=k1_log.max(), max_k2=k2_log.max(),
-                        wall_time_s=wall_s, solver="mujoco")
-    summary["max_closure_error_cm"] = float(columns["closure_error_cm"].max())
-    summary["controller_probes_per_step"] = probes_per_step
-    # Steps where the law had no exact solution because the mechanics jumped (laws/).
-    summary["controller_discontinuities"] = discontinuities
-    if variant.per_arm_outputs:
-        for k in range(layout.n_arms):
-            summary[f"max_k1_Nm_per_rad_arm{k}"] = float(k1_log[:, k].max())
-            summary[f"max_k2_N_per_m_arm{k}"] = float(k2_log[:, k].max())
-    summary.update(layout.binding.summary(log[:, blocks["device"]], held, columns, end_reason, end_s, p))
-    return Trajectory(columns, summary, Induction(p, scenario, variant.name), qpos=qpos)
+    return columns, qpos
 
 
 def interpolate_qpos(model: mujoco.MjModel, times: np.ndarray, qpos: np.ndarray,

@@ -52,7 +52,7 @@ def test_open_loop_replay_with_a_balloon_tracks_four_hours_then_departs(tmp_path
     t_h = again["time_s"] / 3600
     assert err[t_h <= 3.5].max() <= 0.02
     assert run.summary["end_reason"] == "expelled"
-    at_end = np.searchsorted(again["time_s"], run["time_s"][-1])  # when the run's balloon left
+    at_end = np.searchsorted(again["time_s"], run.summary["expulsion_time_h"] * 3600)  # it left
     assert again["dilation_cm"][at_end] < 0.5
     assert again["balloon_z_cm"][at_end] > 1.0  # pushed back up into the uterus
 

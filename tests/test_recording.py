@@ -65,7 +65,8 @@ def test_full_recording_verifies_and_holds_scene_plots_and_text(full_rrd, rerun_
     printed = rrd_tool(rerun_env, "print", "-vvv", str(path))
     times = induction_times(printed, "/plots/opening/dilation_cm")
     assert times[0] == 0.0
-    assert times[-1] == pytest.approx(traj.summary["end_time_h"] * 3600, abs=1e-3)
+    assert times[-1] == pytest.approx(traj["time_s"][-1], abs=1e-3)  # the recoil after expulsion too
+    assert times[-1] > traj.summary["end_time_h"] * 3600 + 1700
     assert len(times) == len(traj["time_s"])
     assert "Ellipsoids3D:half_sizes" in printed and "Mesh3D:triangle_indices" in printed
 

@@ -70,7 +70,8 @@ def test_overlay_text_changes(video):
 def test_overlay_lines_tell_time_dilation_and_balloon_state():
     p = defaults("full")
     traj = simulate(Induction(p, "pin", "full"))
-    end = traj.summary["end_time_h"] * 3600
+    end = traj["time_s"][-1]  # half an hour after expulsion (post_expulsion_h)
+    assert end == pytest.approx(traj.summary["end_time_h"] * 3600 + 1800, abs=10.0)
     assert render.overlay_lines(traj, 0.0)[0] == "Induction time  0:00 h:mm"
     last = render.overlay_lines(traj, end)
     assert last[1].startswith(f"Dilation  {traj['dilation_cm'][-1]:4.2f} cm")

@@ -62,6 +62,12 @@ class Binding:
         has no check of its own)."""
         return np.full(states.shape[0], type(self).check is not Binding.check)
 
+    def release(self, model: mujoco.MjModel) -> None:
+        """After its end event, the device gone from an induction's model ``model``: the run
+        goes on for the tissue's recoil (``post_expulsion_h``). A binding without one ends its
+        runs at the event."""
+        raise NotImplementedError(f"{type(self).__name__} has no end event to be released at")
+
     def descent_m(self, start: np.ndarray, now: np.ndarray) -> np.ndarray:
         """Per induction (rows of the state at the start and now): how far the device has
         moved down the canal, which shortens a taped catheter's stretched tether. Only a

@@ -83,6 +83,14 @@ def mass_kg(p: Params) -> float:
     return p.balloon_fill_ml * 1e-3  # water, 1 g/mL
 
 
+def _below(model: mujoco.MjModel, body: int, root: int) -> bool:
+    while body > 0:
+        body = int(model.body_parentid[body])
+        if body == root:
+            return True
+    return False
+
+
 class BalloonBinding(Binding):
     state_names = ("x_m", "y_m", "z_m", "contact_force_N", "penetration_m")
     refines = True
@@ -91,6 +99,8 @@ class BalloonBinding(Binding):
         self.actuators = np.array([model.actuator("traction").id])
         self.share = 1.0  # the catheter pulls the whole balloon
         self.qpos = int(model.jnt_qposadr[model.joint("balloon").id])
+        root = model.body("balloon").id  # the balloon's bodies: it and all below it
+        self.bodies = [b for b in range(model.nbody) if b == root or _below(model, b, root)]
         sensor = model.sensor("balloon_contacts")
         self.contacts = slice(int(sensor.adr[0]), int(sensor.adr[0] + sensor.dim[0]))
         # The net contact force on each arm (its wall and rim), where attach added sensors.
@@ -154,6 +164,13 @@ class BalloonBinding(Binding):
 
     def event_time(self, t_s: np.ndarray, state: np.ndarray, p: Params) -> float:
         return crossing_time(t_s, -state[:, 2], p.cervix_length_cm / 100.0)
+
+    def release(self, model: mujoco.MjModel) -> None:
+        """Expelled: it touches nothing (the balloon's are the model's only contacts), weighs
+        nothing and is pulled by nothing (the loop's traction is 0), so it drifts to rest on
+        its damping while the cervix recoils."""
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        model.body_gravcomp[self.bodies] = 1.0
 
     def descent_m(self, start: np.ndarray, now: np.ndarray) -> np.ndarray:
         return start[:, 2] - now[:, 2]  # the centre's fall (z up the canal)
@@ -243,7 +260,8 @@ class RigidBalloon(Device):
     )
     label = Marker("Balloon", "balloon")
     tethered = True
-    table_columns = ("expulsion_time_h", "dilation_at_expulsion_cm", "balloon_width_at_passage_cm",
+    table_columns = ("expulsion_time_h", "dilation_at_expulsion_cm", "dilation_after_expulsion_cm",
+                     "recoil_cm", "balloon_width_at_passage_cm",
                      "balloon_length_at_expulsion_cm", "max_volume_error_pct", "peak_contact_force_N",
                      "peak_arm_contact_force_N")
     #: the issue's geometries: 30, 60, 80 mL spheres, a prolate and an oblate 30 mL ellipsoid
