@@ -532,7 +532,8 @@ def after_release(layout: Layout, p: Params, run: Trajectory, log: np.ndarray) -
     step, the event's row within): its summary until the event, with the dilation at the
     end and the recoil since the event; its columns and qpos to the end."""
     end_s = float(log[-1, 0])
-    t = sample_times(end_s, p.sample_interval_s)
+    later = sample_times(end_s, p.sample_interval_s)  # after the event's own samples, its own
+    t = np.concatenate([run["time_s"], later[later > run["time_s"][-1]]])  # time included
     columns, qpos = sampled(layout, p, log, t)
     at_event = run.summary["dilation_at_expulsion_cm"]
     after = float(columns["dilation_cm"][-1])

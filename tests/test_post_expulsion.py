@@ -21,7 +21,7 @@ def test_the_run_until_passage_is_the_run_that_stops_there(device):
     assert "dilation_after_expulsion_cm" not in stops.summary
     for key in AT_PASSAGE:
         assert goes_on.summary[key] == stops.summary[key], key
-    n = len(stops["time_s"]) - 1  # every sample before the passage's, to the bit
+    n = len(stops["time_s"])  # every sample until passage, its own included, to the bit
     for column in ("dilation_cm", "k1_Nm_per_rad", "balloon_z_cm", "contact_force_N"):
         assert np.array_equal(goes_on[column][:n], stops[column][:n]), column
     assert goes_on.summary["post_expulsion_h"] == pytest.approx(0.5, abs=10.0 / 3600)
