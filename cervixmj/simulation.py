@@ -161,9 +161,8 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     split = np.zeros(nsim, dtype=int)  # steps taken in substeps
     n_max = [max(1, int(np.ceil(p.max_time_h * 3600.0 / p.timestep_s - 1e-9))) for p in params]
     # after an end event of the device (expulsion) a run goes on this many steps without it
-    releases = type(binding).release is not devices.Binding.release  # (else it stops there)
-    post = [int(np.ceil(p.post_expulsion_h * 3600.0 / p.timestep_s - 1e-9)) if releases else 0
-            for p in params]
+    post = [int(np.ceil(p.post_expulsion_h * 3600.0 / p.timestep_s - 1e-9)) if binding.releases
+            else 0 for p in params]
     released = np.zeros(nsim, dtype=bool)  # the device gone: no contact, weight or pull
     event_rows = [0] * nsim  # the row of each induction's end event (post phase: its start)
     stop_p1 = [kinematics.p1_at_dilation(p.full_dilation_cm, p.initial_opening_m)
@@ -307,8 +306,8 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         if error is None:
             error = physical_bounds(layout, params[i], log)
         if error is None:
-            held = log[: event_rows[i] + 1] if released[i] else log  # the induction until its end
-            run = finish(layout, params[i], scenario, held, end_reason[i], wall,
+            until_end = log[: event_rows[i] + 1] if released[i] else log  # (not the recoil)
+            run = finish(layout, params[i], scenario, until_end, end_reason[i], wall,
                          engine.steps[i] / max(n_rows[i] - 1, 1), int(law.discontinuities[i]))
             run.summary["mujoco_warnings"] = sorted(set(messages))
             run.summary["split_steps"] = int(split[i])
@@ -323,6 +322,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     t_steps = np.arange(longest + 1)[:, None] * h[None, :]
     traction = control.traction_N(inputs, t_steps)
     taped = np.array([p.traction_mode == "taped" for p in params])
+    any_taped = bool(taped.any())
     tether = np.array([p.tether_stiffness_N_per_m for p in params])
     pulled = [traction[0]]  # the whole catheter pull of the step being taken [N]
     law.plan(t_steps)
@@ -335,13 +335,13 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
     split_now = False  # whether any induction's last step was split
     live = list(range(nsim))  # the inductions still running, as running[] says
     ctrl, actuators, everyone = engine.ctrl, binding.actuators, np.ones(nsim, dtype=bool)
-    checks = type(binding).check is not devices.Binding.check  # else may_end is False always
+    checks = binding.checks  # else may_end is False always
     while live:
         n += 1
         ids = everyone if one else running.copy()
         t = t_steps[n]
         pull = traction[n]
-        if taped.any():
+        if any_taped:
             fell = binding.descent_m(rows[:, 0, b_dev], rows[:, n - 1, b_dev])
             pull = np.where(taped, np.maximum(pull - tether * np.maximum(fell, 0.0), 0.0), pull)
         if released.any():

@@ -3,14 +3,14 @@ and the traction modes it is judged with."""
 
 import numpy as np
 import pytest
+from test_controller import Quarter
 
-from cervixmj import control, simulate, variants
-from cervixmj.engine import Single
+from cervixmj import simulate
+from cervixmj.engine import Springs
 from cervixmj.induction import Induction
-from cervixmj.laws import ripening
-from cervixmj.model import Arm
+from cervixmj.laws import Observation, ripening
 from cervixmj.params import ParameterError, defaults
-from cervixmj.simulation import Layout, law_step
+from cervixmj.simulation import law_step
 
 FULL = defaults("full").replace(tissue_law="ripening")
 
@@ -28,8 +28,6 @@ def test_the_unripe_cervix_stays_closed_under_its_own_weight():
 
 def held(law, q_rad: float, p1_m: float, hours: float, h_s: float = 10.0):
     """The law's state after holding every arm at (q_rad, p1_m) for ``hours``."""
-    from cervixmj.laws import Observation
-
     ids = np.ones(1, dtype=bool)
     q = np.array([[[q_rad, p1_m, 0.0, -q_rad]]])
     obs = Observation(np.array([0.0]), np.array([h_s]), q, np.zeros_like(q), np.zeros((1, 1)),
@@ -55,28 +53,19 @@ def test_the_recoil_leaves_a_permanent_set_between_closed_and_the_opening_held()
     part of the way (the elastic branch pulls it back) and keeps a permanent set (its rest
     position crept toward the opening)."""
     p = defaults("quarter").replace(tissue_law="ripening", rest_k1_Nm_per_rad=0.05)
-    layout = Layout(variants.get("quarter"), p, variants.get("quarter").build(p))
-    model = layout.model
-    engine, arm = Single([model]), Arm.find(model)
+    sim = Quarter(p)
     law = ripening.LAW.start([p], "pin", 1)
-    actuator = model.actuator("tip_traction").id
+    springs = Springs.of(sim.model, np.array([[sim.arm.jnt_r1, sim.arm.jnt_p1]]))
     ids = np.ones(1, dtype=bool)
-    from cervixmj.laws import Observation
-
-    def observe(t: float) -> Observation:
-        d = engine.data
-        q = d.qpos[[arm.r1, arm.p1, arm.p2, arm.r2]][None, None]
-        qdot = d.qvel[[arm.r1, arm.p1, arm.p2, arm.r2]][None, None]
-        return Observation(np.array([t]), np.array([p.timestep_s]), q, qdot, np.zeros((1, 1)),
-                           np.zeros((1, 0)))
-
     opening = []
     for n in range(1, round(5 * 3600 / p.timestep_s) + 1):
         t = n * p.timestep_s
-        engine.ctrl[0, actuator] = 0.25 * control.traction_N(p, t) if t <= 3 * 3600 else 0.0
-        engine.save(ids)
-        law_step(engine, law, layout.springs, lambda t=t: observe(t), ids)
-        opening.append(float(engine.data.qpos[arm.p1]))
+        sim.set_inputs(t)
+        if t > 3 * 3600:  # let go
+            sim.engine.ctrl[0] = 0.0
+        sim.engine.save(ids)
+        law_step(sim.engine, law, springs, lambda t=t: sim.observe(t), ids)
+        opening.append(float(sim.engine.data.qpos[sim.arm.p1]))
     at_release, now = opening[round(3 * 3600 / p.timestep_s) - 1], opening[-1]
     assert at_release > 0.005  # opened by the pull (m)
     assert 0.05 * at_release < now < 0.95 * at_release  # part of the way back, not all of it

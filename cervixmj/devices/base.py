@@ -56,11 +56,21 @@ class Binding:
         """After a step: an end event's name (e.g. "expelled"), a failure, or None."""
         return None
 
+    @property
+    def checks(self) -> bool:
+        """Whether it has a :meth:`check` of its own (else no step of it ever ends a run)."""
+        return type(self).check is not Binding.check
+
+    @property
+    def releases(self) -> bool:
+        """Whether it has a :meth:`release` (else its runs end at its end event)."""
+        return type(self).release is not Binding.release
+
     def may_end(self, states: np.ndarray) -> np.ndarray:
         """Per induction (rows of states): False where :meth:`check` is sure to say None, so
         that a batch asks it only of the others (default: every one, unless the binding
         has no check of its own)."""
-        return np.full(states.shape[0], type(self).check is not Binding.check)
+        return np.full(states.shape[0], self.checks)
 
     def release(self, model: mujoco.MjModel) -> None:
         """After its end event, the device gone from an induction's model ``model``: the run
