@@ -22,7 +22,7 @@ import numpy as np
 from cervixmj import control, devices, kinematics, laws, variants
 from cervixmj.engine import Batched, Single, Springs
 from cervixmj.induction import Induction, common
-from cervixmj.laws.base import Observation, Passive
+from cervixmj.laws.base import MAX_STIFFNESS, Observation, Passive
 from cervixmj.model import arm_contact_sensors
 from cervixmj.parameter import ParameterError, one_line
 from cervixmj.params import Params
@@ -494,7 +494,8 @@ def physical_bounds(layout: Layout, p: Params, log: np.ndarray) -> RuntimeError 
 
     At every step: each arm's opening radius within [s_init, s_init + l] and effacement
     within [0, l] (Eq. 4: theta in [0, pi/2]), and its loop closed (Eq. 4 rows 1-2) to 1 %
-    of l; a tolerance of 1 % of l on the bounds too."""
+    of l; a tolerance of 1 % of l on the bounds too. And the law's K1, K2 finite, in
+    [0, MAX_STIFFNESS] (a law is a plug-in: its output is checked like the state)."""
     q = log[:, layout.blocks["qpos"]][:, layout.qadr]  # steps x arms x (R1, P1, P2, R2)
     l, s0 = p.wall_thickness_m, p.initial_opening_m
     tol = 0.01 * l
@@ -513,6 +514,14 @@ def physical_bounds(layout: Layout, p: Params, log: np.ndarray) -> RuntimeError 
                 worst = float(np.nanmax(np.abs(value[step]))) if np.isfinite(value[step]).any() else math.inf
                 return RuntimeError(f"run left its physical bounds at t = {log[step, 0]:.0f} s: "
                                     f"{text.format(100 * worst)}; {likely_cause(p)}")
+        for j, (block, unit) in enumerate((("k1", "N m/rad"), ("k2", "N/m"))):
+            k = log[:, layout.blocks[block]]
+            bad = ~((k >= 0.0) & (k <= MAX_STIFFNESS[j]))  # NaN too
+            if bad.any():
+                step = int(np.argmax(bad.any(axis=1)))
+                return RuntimeError(f"the tissue law {p.tissue_law!r} gave K{j + 1} = "
+                                    f"{k[step][bad[step]][0]:g} {unit} at t = {log[step, 0]:.0f} s, "
+                                    f"outside [0, {MAX_STIFFNESS[j]:g}]")
     return None
 
 

@@ -375,6 +375,78 @@ def test_odd_schedule_files(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("text,fragment", [
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\ntime_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n",
+     "the header appears again on line 2"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m,k1_Nm_per_rad\n0,0.05,0,1\n", "'k1_Nm_per_rad' appears twice"),
+    ("k1_Nm_per_rad,time_s,k2_N_per_m,k1_Nm_per_rad\n1,0,0,0.05\n", "'k1_Nm_per_rad' appears twice"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,1e308,0\n100,1e308,0\n", "1e+308 is outside [0, 1e+06]"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,1e13\n", "column k2_N_per_m: 1e+13 is outside"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n10,-0.01,0\n", "line 3, column k1_Nm_per_rad: -0.01"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n10,inf,0\n", "line 3, column k1_Nm_per_rad: inf is not"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n0,0.06,0\n", "time_s must increase"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,x\n", "line 2, column k2_N_per_m: 'x' is not a number"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\n", "no row of values"),
+])
+def test_a_schedule_must_be_finite_non_negative_bounded_and_single_headed(tmp_path, capsys, text, fragment):
+    """A K of 1e308 ran to the end with inf in trajectory.csv (the mean over four arms); a
+    repeated header or column passed --check, the last copy winning."""
+    f = tmp_path / "k.csv"
+    f.write_text(text)
+    for model in ("quarter", "full"):
+        err = one_line_error(capsys, 2, ["simulate", "--check", "--model", model, "--set",
+                                         "tissue_law=schedule", "--set", f"schedule_file={f}",
+                                         "--out", str(tmp_path / "o")])
+        assert fragment in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_balloon_that_sank_into_the_wall_on_its_way_out_is_a_failed_run(tmp_path, capsys):
+    """The README promises exit 1 beyond 0.1 cm into a wall. This passage sank 0.31 cm
+    (the deepest substep of the replayed last step, which the per-step check never saw) and
+    was reported as expelled, exit 0; at 2 s steps it sinks 0.05 cm and leaves 0.7 h sooner."""
+    out = tmp_path / "run"
+    err = one_line_error(capsys, 1, ["simulate", "--model", "full", "--set", "initial_opening_cm=1.25",
+                                     "--set", "traction_angle_deg=45", "--set", "balloon_friction=0.3",
+                                     "--set", "tissue_law=schedule", "--out", str(out)])
+    assert re.search(r"balloon went 0\.\d\d cm into the cervix wall \(more than 0\.1 cm\)", err)
+    assert "use a smaller timestep_s" in err and not out.exists()
+
+
+def test_a_law_whose_springs_leave_their_range_fails_the_run(tmp_path, capsys):
+    """A law is a plug-in: a K beyond MAX_STIFFNESS (or NaN) fails its run in one line, as a
+    state beyond the mechanism's bounds does, instead of reaching the outputs."""
+    from cervixmj import laws
+    from cervixmj.laws.base import MAX_STIFFNESS, Passive
+    from cervixmj.laws.schedule import Schedule
+
+    class Runaway(Schedule):  # the schedule's run, its K multiplied past the limit
+        name = "runaway_test_law"
+        parameters = ()
+
+        def check(self, p):
+            return None
+
+        def start(self, params, scenario, n_arms):
+            run = super().start(params, scenario, n_arms)
+            plain = run.passive
+
+            def passive(obs, ids):
+                out = plain(obs, ids)
+                run.k = out.stiffness * 1e9 * MAX_STIFFNESS[0]
+                return Passive(run.k, None, None, None)
+            run.passive = passive
+            return run
+
+    law = laws.register(Runaway())
+    try:
+        p = defaults("quarter").replace(tissue_law=law.name, max_time_h=0.2)
+        with pytest.raises(RuntimeError, match=r"'runaway_test_law' gave K1 = .* outside \[0, 1e\+06\]"):
+            simulate(Induction(p, "pin", "quarter"))
+    finally:
+        laws.REGISTRY.unregister(law.name)
+
+
+@pytest.mark.parametrize("text,fragment", [
     ("[grid]\npin_gain = [10, 20, 1" + "0" * 320 + "]\n", "too large for a number"),
     ("[sample]\nn = 2\nseed = -1\n[sample.ranges]\npin_gain = [1, 2]\n", "seed = -1"),
 ])

@@ -50,6 +50,7 @@ from cervixmj.devices.rigid_balloon import (
     mass_kg,
     overlay_line,
     passed_through_wall,
+    sank_into_wall,
     semi_axes_m,
 )
 from cervixmj.model import MODELS_DIR, attach_fragment
@@ -366,8 +367,9 @@ class _DeformableBinding(BalloonBinding):
                ) -> RuntimeError | None:
         """A balloon cannot leave through a lumen narrower than the narrowest it was squeezed
         to, less the contact overlap on each side and 0.2 mm."""
-        return passed_through_wall(p, columns, summary, summary["min_balloon_width_cm"], 0.02,
-                                   "narrower than it ever was ({:.2f} cm)", "use a smaller timestep")
+        return sank_into_wall(p, summary) or passed_through_wall(
+            p, columns, summary, summary["min_balloon_width_cm"], 0.02,
+            "narrower than it ever was ({:.2f} cm)", "use a smaller timestep")
 
     def summary(self, state: np.ndarray, held: slice, columns: dict[str, np.ndarray],
                 end_reason: str, end_s: float, p: Params) -> dict[str, Any]:

@@ -209,9 +209,9 @@ class BalloonBinding(Binding):
         inductions of a Sobol' sample under the paper's tissue, 3 legitimate passages, each a
         snap-through in 5 ms substeps, came out 0.3-0.4 mm short. Seen before that check:
         0.16 and 3.37 cm lumens for a 3.86 cm balloon."""
-        return passed_through_wall(p, columns, summary, 200.0 * min(semi_axes_m(p)), 0.05,
-                                   "narrower than its {:.2f} cm",
-                                   "use a smaller timestep, or stiffer tissue (gains)")
+        return sank_into_wall(p, summary) or passed_through_wall(
+            p, columns, summary, 200.0 * min(semi_axes_m(p)), 0.05, "narrower than its {:.2f} cm",
+            "use a smaller timestep, or stiffer tissue (gains)")
 
     def event_time(self, t_s: np.ndarray, state: np.ndarray, p: Params) -> float:
         return crossing_time(t_s, -state[:, 2], p.cervix_length_cm / 100.0)
@@ -253,6 +253,20 @@ class BalloonBinding(Binding):
             **({"peak_arm_contact_force_N": float(state[held, 5:5 + len(self.per_arm)].max())}
                if len(self.per_arm) else {}),
         }
+
+
+def sank_into_wall(p: Params, summary: dict[str, Any]) -> RuntimeError | None:
+    """The whole run's deepest contact, passage included, beyond TUNNEL_DEPTH_M, as an
+    error. The check after each step sees the step's own state; the step in which the
+    balloon leaves is replayed substep by substep, and a passage that sank 0.3 cm into a wall
+    (a 45 degree pull, friction 0.3, 10 s steps; at 1 ms substeps too, at 2 s steps 0.05
+    cm and expelled 0.7 h earlier) was reported as expelled."""
+    deepest = summary["max_penetration_cm"]
+    if deepest <= 100.0 * TUNNEL_DEPTH_M:
+        return None
+    return RuntimeError(f"balloon went {deepest:.2f} cm into the cervix wall (more than "
+                        f"{100 * TUNNEL_DEPTH_M:g} cm): the contact did not hold at timestep_s = "
+                        f"{p.timestep_s:g}; use a smaller timestep_s")
 
 
 def passed_through_wall(p: Params, columns: dict[str, np.ndarray], summary: dict[str, Any],

@@ -37,6 +37,13 @@ if TYPE_CHECKING:
 #: the joints of an arm in Observation.q, in order
 ARM_JOINTS = ("R1", "P1", "P2", "R2")
 
+#: The largest K1 [N m/rad] and K2 [N/m] a law may hold: a schedule beyond them is refused,
+#: and a run whose law reached them (or NaN) fails. Stiffer than any tissue by far (the
+#: paper's peak K1 is about 0.1 N m/rad; 1e6 holds an arm's tip against 1 kN within 1 um)
+#: yet above what the gains' ranges reach, and small enough that sums and means over the
+#: arms stay finite (a schedule of K1 = 1e308 logged inf).
+MAX_STIFFNESS = (1e6, 1e12)
+
 
 class Observation:
     """The state a law may read (SI units; rows are inductions, then arms).

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cervixmj import control
-from cervixmj.laws.base import LawRun, Observation, Passive, TissueLaw
+from cervixmj.laws.base import MAX_STIFFNESS, LawRun, Observation, Passive, TissueLaw
 from cervixmj.laws.paper_tissue import PAPER_TISSUE_CSV
 from cervixmj.parameter import Bounds, ParameterError, files_checked, one_line, param
 
@@ -40,26 +40,46 @@ def _read(path: str, mtime_ns: int) -> dict[str, np.ndarray]:
         raise ParameterError(f"{where}: not a readable CSV ({one_line(exc)})") from None
     if not rows:
         raise ParameterError(f"{where}: not a readable CSV (empty file)")
-    names = tuple(cell.strip() for cell in rows[0])
-    try:
-        values = np.array([[float(cell) for cell in r] for r in rows[1:]], dtype=float)
-    except ValueError:
-        raise ParameterError(f"{where}: empty, or a non-numeric value") from None
-    if values.ndim != 2 or values.shape[1:] != (len(names),):
-        raise ParameterError(f"{where}: empty, or rows of different lengths")
-    data = {n: values[:, j] for j, n in enumerate(names)}
+    if len(rows) < 2:
+        raise ParameterError(f"{where}: a header line and no row of values")
+    names = [cell.strip() for cell in rows[0]]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:  # which copy would be meant? (the last one won, silently)
+        raise ParameterError(f"{where}: the column {one_line(twice[0], 60)!r} appears twice in the header")
     missing = [c for c in COLUMNS if c not in names]
     if missing:
-        raise ParameterError(f"parameter schedule_file = {path!r}: needs the columns "
-                             f"{', '.join(COLUMNS)} (missing {', '.join(missing)})")
-    table = data
+        raise ParameterError(f"{where}: needs the columns {', '.join(COLUMNS)} (missing "
+                             f"{', '.join(missing)})")
+    values = np.empty((len(rows) - 1, len(names)))
+    for line, row in enumerate(rows[1:], start=2):
+        if [cell.strip() for cell in row] == names:
+            raise ParameterError(f"{where}: the header appears again on line {line}")
+        if len(row) != len(names):
+            raise ParameterError(f"{where}: line {line} has {len(row)} values for {len(names)} columns")
+        for j, cell in enumerate(row):
+            try:
+                values[line - 2, j] = float(cell)
+            except ValueError:
+                raise ParameterError(f"{where}: line {line}, column {names[j]}: "
+                                     f"{one_line(cell, 40)!r} is not a number") from None
+    table = {n: values[:, j] for j, n in enumerate(names)}
+    checked = [n for n in names if n == "time_s" or n.startswith(("k1_", "k2_"))]
+    for name in checked:
+        bad = ~np.isfinite(table[name])
+        if bad.any():
+            raise ParameterError(f"{where}: line {int(np.argmax(bad)) + 2}, column {name}: "
+                                 f"{table[name][bad][0]} is not a finite number")
     t = table["time_s"]
-    if len(t) < 1 or not all(np.isfinite(v).all() for k, v in table.items() if k.startswith(("time_s", "k"))):
-        raise ParameterError(f"parameter schedule_file = {path!r}: empty, or a non-numeric value")
     if (np.diff(t) <= 0).any():
-        raise ParameterError(f"parameter schedule_file = {path!r}: time_s must increase row by row")
-    if any((table[c] < 0).any() for c in table if c.startswith(("k1_", "k2_"))):
-        raise ParameterError(f"parameter schedule_file = {path!r}: a spring constant is negative")
+        raise ParameterError(f"{where}: time_s must increase row by row (line "
+                             f"{int(np.argmax(np.diff(t) <= 0)) + 3} does not)")
+    for name in checked[1:]:
+        limit = MAX_STIFFNESS[0 if name.startswith("k1_") else 1]
+        bad = ~((table[name] >= 0.0) & (table[name] <= limit))
+        if bad.any():
+            raise ParameterError(f"{where}: line {int(np.argmax(bad)) + 2}, column {name}: "
+                                 f"{table[name][bad][0]:g} is outside [0, {limit:g}] (a spring "
+                                 "cannot push, and no tissue is stiffer)")
     return table
 
 
