@@ -598,10 +598,14 @@ def sampled(layout: Layout, p: Params, log: np.ndarray, t: np.ndarray
     residual = kinematics.eq4_residual(theta, theta2, p.initial_opening_m + p1, p2,
                                        p.wall_thickness_m, p.initial_opening_m)
     dilation = 200.0 * (p.initial_opening_m + p1)
+    # Effacement as the arm holds it, l sin(theta) (Eq. 4), not P2's position: the loop
+    # closure is soft, and its error (closure_error_cm) carried P2 past l, an effacement
+    # beyond the wall (2.2584 cm for l = 2.25 at 30 s steps).
+    effacement = 100.0 * kinematics.effacement(theta, p.wall_thickness_m)
     columns = {
         "time_s": t,
         "dilation_cm": dilation.mean(axis=1),
-        "effacement_cm": 100.0 * p2.mean(axis=1),
+        "effacement_cm": effacement.mean(axis=1),
         "dilation_rate_cm_per_h": 2.0 * rate.mean(axis=1),
         "desired_rate_cm_per_h": 2.0 * at("desired")[:, 0],
         "k1_Nm_per_rad": k1.mean(axis=1),
@@ -614,7 +618,7 @@ def sampled(layout: Layout, p: Params, log: np.ndarray, t: np.ndarray
     if variant.per_arm_outputs:
         for k in range(layout.n_arms):
             columns[f"dilation_cm_arm{k}"] = dilation[:, k]
-            columns[f"effacement_cm_arm{k}"] = 100.0 * p2[:, k]
+            columns[f"effacement_cm_arm{k}"] = effacement[:, k]
             columns[f"theta_R1_rad_arm{k}"] = theta[:, k]
             columns[f"k1_Nm_per_rad_arm{k}"] = k1[:, k]
             columns[f"k2_N_per_m_arm{k}"] = k2[:, k]

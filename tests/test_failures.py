@@ -292,7 +292,8 @@ def test_every_range_extreme_finishes_bounded_or_fails_in_one_line(model):
         assert np.isfinite(cols).all(), (name, value)
         l, s0 = p.wall_thickness_cm, p.initial_opening_cm
         tol = 0.01 * l
-        assert (run["effacement_cm"] <= l + tol).all() and (run["effacement_cm"] >= -tol).all(), (name, value)
+        effacement = run["effacement_cm"]
+        assert (effacement <= l * (1 + 1e-12)).all() and (effacement >= -tol).all(), (name, value)
         assert (run["dilation_cm"] <= 2 * (l + s0) + 2 * tol).all(), (name, value)
         assert run.summary["max_closure_error_cm"] <= tol, (name, value)
         outcomes[(name, value)] = "ok"

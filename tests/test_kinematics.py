@@ -37,5 +37,29 @@ def test_closure_holds_along_every_run(default_runs):
         theta = engine["theta_R1_rad"]
         np.testing.assert_allclose(
             engine["dilation_cm"], 200 * kinematics.opening_radius(theta, 0.0225, 0.0), atol=2e-3)
-        np.testing.assert_allclose(
-            engine["effacement_cm"], 100 * kinematics.effacement(theta, 0.0225), atol=2e-3)
+        # P2's own position (effacement_cm is l sin theta by definition, bounded by l)
+        p2 = engine.qpos[:, engine_arm().p2]
+        np.testing.assert_allclose(100 * p2, 100 * kinematics.effacement(theta, 0.0225), atol=2e-3)
+
+
+def engine_arm() -> Arm:
+    from cervixmj.params import defaults
+
+    return Arm.find(variants.get("quarter").build(defaults("quarter")))
+
+
+@pytest.mark.parametrize("sets", [{"timestep_s": 30.0}, {"timestep_s": 20.0, "pin_gain": 1e4},
+                                  {"timestep_s": 30.0, "wall_thickness_cm": 0.1},
+                                  {"timestep_s": 30.0, "initial_opening_cm": 1.0, "slide_gain": 0.0}])
+def test_effacement_never_passes_the_wall_thickness(sets):
+    """The loop closure is soft: at 30 s steps its 0.0084 cm error carried P2 to 2.2584 cm with
+    l = 2.25 cm. The effacement is the arm's, l sin(theta): at most l, at every step size."""
+    from cervixmj import simulate
+    from cervixmj.induction import Induction
+    from cervixmj.params import defaults
+
+    p = defaults("quarter").replace(**sets)
+    for scenario in ("pin", "both"):
+        run = simulate(Induction(p, scenario))
+        assert run["effacement_cm"].max() <= p.wall_thickness_cm * (1 + 1e-12), (sets, scenario)
+        assert run.summary["final_effacement_cm"] <= p.wall_thickness_cm * (1 + 1e-12)
