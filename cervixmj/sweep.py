@@ -282,9 +282,11 @@ class Sweep:
                 path = self.chunk_path(k)
                 if path.exists():
                     try:
-                        pq.read_metadata(path)
+                        meta = pq.read_metadata(path)
                     except Exception:
                         path.unlink()
+                        continue
+                    self.check_chunk(k, meta)
         else:
             atomic_write(plan, json.dumps({"plan_id": self.plan_id, "chunk_size": self.chunk_size,
                                             "model": self.model, "scenario": self.scenario,
@@ -315,8 +317,25 @@ class Sweep:
                                  f"run it again with --chunk-size {old_chunk}")
         return True
 
+    def chunk_stamp(self, k: int) -> dict[bytes, bytes]:
+        """What chunk k's file carries of its sweep: the plan and the inductions it holds."""
+        return {b"cervixmj_plan_id": self.plan_id.encode(), b"cervixmj_chunk": str(k).encode(),
+                b"cervixmj_inductions": json.dumps([i for i, _ in self.chunks[k]]).encode()}
+
+    def check_chunk(self, k: int, meta: pq.FileMetaData) -> None:
+        """ParameterError for a chunk file that is not this sweep's chunk k: one copied in
+        from another sweep was merged without a check (8 rows for a 3-point sweep)."""
+        stamp = self.chunk_stamp(k)
+        found = meta.metadata or {}
+        foreign = any(found.get(key) != value for key, value in stamp.items())
+        if foreign or meta.num_rows != len(self.chunks[k]):
+            raise ParameterError(f"--out {str(self.out)!r}: {self.chunk_path(k).name} is not this "
+                                 "sweep's (another sweep's chunk, or edited); delete it to run it again")
+
     def save_chunk(self, k: int, rows: list[dict[str, Any]]) -> None:
-        _write_table(_table(rows), self.chunk_path(k))
+        table = _table(rows)
+        _write_table(table.replace_schema_metadata({**(table.schema.metadata or {}), **self.chunk_stamp(k)}),
+                     self.chunk_path(k))
 
     def merge(self) -> pa.Table:
         rows = []

@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -626,6 +627,25 @@ def test_sweep_folders_damaged_edited_or_foreign(tmp_path, capsys):
     assert main(["simulate", "--set", "max_time_h=0.2", "--out", str(run_dir)]) == 0
     assert "holds files but no sweep" in one_line_error(capsys, 2, ["sweep", "--config", str(cfg),
                                                                      "--out", str(run_dir)])
+
+
+def test_a_chunk_from_another_sweep_is_refused_not_merged(tmp_path, capsys):
+    """A resumed sweep merged a chunk file copied in from another sweep without a check: 8
+    rows for a 3-point sweep. Each chunk carries its plan's id and its inductions."""
+    def sweep(name: str, gains: str) -> Path:
+        cfg = tmp_path / f"{name}.toml"
+        cfg.write_text(f"[base]\nmax_time_h = 0.1\n[grid]\npin_gain = [{gains}]\n")
+        assert main(["sweep", "--config", str(cfg), "--out", str(tmp_path / name), "--chunk-size", "8"]) == 0
+        return cfg
+
+    small = sweep("small", "10.0, 20.0, 30.0")
+    sweep("large", ", ".join(str(float(g)) for g in range(1, 11)))
+    chunk = tmp_path / "small" / "chunks" / "chunk_00000.parquet"
+    chunk.write_bytes((tmp_path / "large" / "chunks" / "chunk_00000.parquet").read_bytes())
+    err = one_line_error(capsys, 2, ["sweep", "--config", str(small), "--out", str(tmp_path / "small"),
+                                     "--chunk-size", "8"])
+    assert "chunk_00000.parquet is not this sweep's" in err
+    assert len(pq.read_table(tmp_path / "small" / "results.parquet")) == 3  # the merged table untouched
 
 
 def test_a_saved_schedule_run_renders_without_its_csv(tmp_path):
