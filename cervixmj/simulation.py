@@ -386,6 +386,12 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
             elif failed[i]:
                 stop(i, RuntimeError(f"controller did not converge at t = {t[i]:.0f} s (timestep_s = "
                                      f"{h[i]:g}); use a smaller timestep"))
+            elif engine.steps[i] > MAX_MUJOCO_STEPS_PER_STEP * n + SUBSTEP_GRACE:
+                stop(i, RuntimeError(
+                    f"the run crawled: {engine.steps[i] / n:.0f} MuJoCo steps per step of "
+                    f"timestep_s = {h[i]:g} by t = {t[i]:.0f} s (substeps and law probes; at most "
+                    f"{MAX_MUJOCO_STEPS_PER_STEP} on average): the device could not take its steps "
+                    f"whole; use a smaller timestep_s"))
             elif reset[i]:
                 warned = f" (MuJoCo: {one_line(messages[-1], 300)})" if messages and nsim == 1 else ""
                 stop(i, RuntimeError(f"simulation diverged at t = {t[i]:.0f} s: MuJoCo reset the "
@@ -418,6 +424,14 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
             engine.substeps[:] = np.where(enough, fewer, engine.substeps)
         yield rows[:, n]
     return results  # type: ignore[return-value]
+
+
+#: A run may take this many MuJoCo steps per step on average (substeps and the law's
+#: probes), after SUBSTEP_GRACE to spare: the defaults take 1.0-2.5, a passage splits a few
+#: steps into up to 2048 substeps; a rigid balloon whose contacts chattered split every step
+#: to the finest, 1,658 MuJoCo steps per step, and took 497 s instead of about 2 s.
+MAX_MUJOCO_STEPS_PER_STEP = 64
+SUBSTEP_GRACE = 32768
 
 
 def law_step(engine, law: laws.LawRun, springs: Springs, observe: Callable[[], Observation],

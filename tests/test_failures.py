@@ -414,6 +414,38 @@ def test_a_balloon_that_sank_into_the_wall_on_its_way_out_is_a_failed_run(tmp_pa
     assert "use a smaller timestep_s" in err and not out.exists()
 
 
+def test_a_run_that_crawls_in_substeps_fails_in_one_line():
+    """A device that can never take a step whole splits every step to the finest substep:
+    a rigid balloon whose contacts chattered took 497 s instead of about 2 s, and nothing
+    warned. The loop's budget of MuJoCo steps per step stops it, saying what to change."""
+    from test_plugins import ToySphere, _SphereBinding
+
+    from cervixmj import devices
+
+    class _Restless(_SphereBinding):
+        refines = True
+
+        def refine(self, before, after, substeps):
+            return np.ones(len(before), dtype=bool)  # never whole
+
+    class Restless(ToySphere):
+        name = "restless_test_sphere"
+
+        def bind(self, model, variant):
+            return _Restless(model)
+
+    device = devices.register(Restless())
+    try:
+        p = defaults("full").replace(device=device.name, tissue_law="rate_feedback", max_time_h=2.0)
+        tic = time.perf_counter()
+        with pytest.raises(RuntimeError, match=r"the run crawled: \d+ MuJoCo steps per step of "
+                                               r"timestep_s = 10 .*use a smaller timestep_s"):
+            simulate(Induction(p, "pin", "full"))
+        assert time.perf_counter() - tic < 60.0
+    finally:
+        devices.REGISTRY.unregister(device.name)
+
+
 def test_a_law_whose_springs_leave_their_range_fails_the_run(tmp_path, capsys):
     """A law is a plug-in: a K beyond MAX_STIFFNESS (or NaN) fails its run in one line, as a
     state beyond the mechanism's bounds does, instead of reaching the outputs."""
