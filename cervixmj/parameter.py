@@ -12,12 +12,46 @@ import contextlib
 import contextvars
 import dataclasses
 import math
+import stat
 from collections.abc import Collection
+from pathlib import Path
 from typing import Any
 
 
 class ParameterError(ValueError):
     """A parameter value, name or file the model cannot use."""
+
+
+#: the most an input file (a config, a schedule) may hold: far above any real one, and a
+#: bound on what /dev/zero or a runaway file can make cervixmj read
+MAX_INPUT_BYTES = 64 * 2**20
+
+
+def read_input(path: str | Path, what: str) -> bytes:
+    """The bytes of an input file, or ParameterError naming ``what`` (e.g. "config file
+    'x.toml'"): missing, a folder, not a regular file (a FIFO blocked --check forever), not
+    readable, or larger than MAX_INPUT_BYTES (/dev/zero ended in MemoryError)."""
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise ParameterError(f"{what} not found") from None
+    except OSError as exc:
+        raise ParameterError(f"{what} cannot be read ({one_line(exc.strerror or exc, 80)})") from None
+    if stat.S_ISDIR(mode):
+        raise ParameterError(f"{what} is a folder, not a file")
+    if not stat.S_ISREG(mode):
+        raise ParameterError(f"{what} is not a regular file (a pipe, device or socket)")
+    try:
+        with path.open("rb") as fh:
+            data = fh.read(MAX_INPUT_BYTES + 1)
+    except PermissionError:
+        raise ParameterError(f"{what} cannot be read (permission denied)") from None
+    except OSError as exc:
+        raise ParameterError(f"{what} cannot be read ({one_line(exc.strerror or exc, 80)})") from None
+    if len(data) > MAX_INPUT_BYTES:
+        raise ParameterError(f"{what} is larger than {MAX_INPUT_BYTES // 2**20} MiB")
+    return data
 
 
 def one_line(message: object, limit: int | None = None) -> str:

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from cervixmj import devices, laws, smith2013, variants
-from cervixmj.parameter import Bounds, Param, ParameterError, param
+from cervixmj.parameter import Bounds, Param, ParameterError, one_line, param, read_input
 
 __all__ = ["PARAMS", "ParameterError", "Params", "defaults", "describe", "load"]
 
@@ -206,7 +206,10 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     name, sep, raw = text.partition("=")
     name = name.strip()
     if not sep or not name:
-        raise ParameterError(f"--set {text!r}: expected name=value")
+        raise ParameterError(f"--set {one_line(repr(text), 200)}: expected name=value")
+    if "\n" in text or "\r" in text:  # TOML would read the first line and drop the rest
+        raise ParameterError(f"--set {one_line(repr(text), 200)}: a line break in the value; give "
+                             "one name=value per --set")
     raw = raw.strip()
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
@@ -219,20 +222,19 @@ def parse_assignment(text: str) -> tuple[str, Any]:
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    if path.is_dir():
-        raise ParameterError(f"config file {str(path)!r} is a folder, not a TOML file")
+    """A TOML file's tables, or ParameterError in one line (a BOM is allowed, as in CSVs)."""
+    what = f"config file {str(path)!r}"
+    data = read_input(path, what)
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ParameterError(f"config file {str(path)!r} not found") from None
-    except PermissionError:
-        raise ParameterError(f"config file {str(path)!r} cannot be read (permission denied)") from None
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError:
-        raise ParameterError(f"config file {str(path)!r} is not UTF-8 text (TOML must be)") from None
+        raise ParameterError(f"{what} is not UTF-8 text (TOML must be)") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
+        raise ParameterError(f"{what} is not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses into nested arrays and inline tables
+        raise ParameterError(f"{what} nests arrays or tables too deeply") from None
 
 
 def defaults(model: str = variants.PAPER_MODEL) -> Params:

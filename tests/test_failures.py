@@ -381,9 +381,9 @@ def test_odd_schedule_files(tmp_path, capsys):
      "the header appears again on line 2"),
     ("time_s,k1_Nm_per_rad,k2_N_per_m,k1_Nm_per_rad\n0,0.05,0,1\n", "'k1_Nm_per_rad' appears twice"),
     ("k1_Nm_per_rad,time_s,k2_N_per_m,k1_Nm_per_rad\n1,0,0,0.05\n", "'k1_Nm_per_rad' appears twice"),
-    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,1e308,0\n100,1e308,0\n", "1e+308 is outside [0, 1e+06]"),
-    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,1e13\n", "column k2_N_per_m: 1e+13 is outside"),
-    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n10,-0.01,0\n", "line 3, column k1_Nm_per_rad: -0.01"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,1e308,0\n100,1e308,0\n", "1e+308 is above 1e+06 (no tissue"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,1e13\n", "column k2_N_per_m: 1e+13 is above 1e+12"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n10,-0.01,0\n", "line 3, column k1_Nm_per_rad: -0.01 is neg"),
     ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n10,inf,0\n", "line 3, column k1_Nm_per_rad: inf is not"),
     ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,0\n0,0.06,0\n", "time_s must increase"),
     ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,0.05,x\n", "line 2, column k2_N_per_m: 'x' is not a number"),
@@ -444,6 +444,43 @@ def test_a_run_that_crawls_in_substeps_fails_in_one_line():
         assert time.perf_counter() - tic < 60.0
     finally:
         devices.REGISTRY.unregister(device.name)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device", "folder", "deep", "newline"])
+def test_input_files_that_are_not_regular_files_or_nest_too_deep_are_refused(tmp_path, capsys, kind):
+    """A FIFO as --config (or schedule_file) blocked --check forever, /dev/zero ended in
+    MemoryError, a TOML nested 1,000 deep in "maximum recursion depth exceeded", and a --set
+    holding a line break silently dropped its second line."""
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    deep = tmp_path / "deep.toml"
+    deep.write_text("x = " + "[" * 1000 + "]" * 1000 + "\n")
+    path, fragment = {"fifo": (fifo, "is not a regular file"),
+                      "device": ("/dev/zero", "is not a regular file"),
+                      "folder": (tmp_path, "is a folder"),
+                      "deep": (deep, "nests arrays or tables too deeply"),
+                      "newline": (None, "a line break in the value")}[kind]
+    out = ["--out", str(tmp_path / "o")]
+    if path is None:
+        err = one_line_error(capsys, 2, ["simulate", "--check", "--set", "pin_gain=5\nwall_thickness_cm=3",
+                                         *out])
+        assert fragment in err
+        return
+    for argv in (["simulate", "--check", "--config", str(path)], ["sweep", "--check", "--config", str(path)],
+                 ["simulate", "--check", "--set", "tissue_law=schedule", "--set", f"schedule_file={path}"]):
+        if kind == "deep" and "schedule_file" in argv[-1]:
+            continue
+        err = one_line_error(capsys, 2, [*argv, *out])
+        assert fragment in err, argv
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_toml_file_may_start_with_a_byte_order_mark(tmp_path, capsys):
+    """Schedule CSVs took a UTF-8 BOM and TOML files were refused as "Invalid statement"."""
+    cfg = tmp_path / "bom.toml"
+    cfg.write_bytes(b"\xef\xbb\xbfpin_gain = 5.0\n")
+    assert main(["simulate", "--check", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 0
+    assert load(cfg).pin_gain == 5.0
 
 
 def test_a_law_whose_springs_leave_their_range_fails_the_run(tmp_path, capsys):

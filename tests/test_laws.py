@@ -85,7 +85,7 @@ def test_a_constant_spring_holds_the_quasi_static_balance(tmp_path):
     ("time_s,k1\n0,1\n", "needs the columns"),
     ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,1,0\n0,2,0\n", "time_s must increase"),
     ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,-1,0\n", "negative"),
-    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,abc,0\n", "non-numeric"),
+    ("time_s,k1_Nm_per_rad,k2_N_per_m\n0,abc,0\n", "'abc' is not a number"),
 ])
 def test_bad_schedule_files_exit_2(tmp_path, capsys, text, fragment):
     csv = tmp_path / "k.csv"

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import functools
+import io
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -22,7 +23,7 @@ import numpy as np
 from cervixmj import control
 from cervixmj.laws.base import MAX_STIFFNESS, LawRun, Observation, Passive, TissueLaw
 from cervixmj.laws.paper_tissue import PAPER_TISSUE_CSV
-from cervixmj.parameter import Bounds, ParameterError, files_checked, one_line, param
+from cervixmj.parameter import Bounds, ParameterError, files_checked, one_line, param, read_input
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -33,10 +34,11 @@ COLUMNS = ("time_s", "k1_Nm_per_rad", "k2_N_per_m")
 @functools.lru_cache(maxsize=32)
 def _read(path: str, mtime_ns: int) -> dict[str, np.ndarray]:
     where = f"parameter schedule_file = {path!r}"
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:  # quoted fields, a BOM, CRLF
-            rows = [r for r in csv.reader(fh) if any(cell.strip() for cell in r)]
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+    data = read_input(path, where + ":")
+    try:  # quoted fields, a BOM, CRLF
+        text = data.decode("utf-8-sig")
+        rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(cell.strip() for cell in r)]
+    except (UnicodeDecodeError, csv.Error) as exc:
         raise ParameterError(f"{where}: not a readable CSV ({one_line(exc)})") from None
     if not rows:
         raise ParameterError(f"{where}: not a readable CSV (empty file)")
@@ -77,18 +79,22 @@ def _read(path: str, mtime_ns: int) -> dict[str, np.ndarray]:
         limit = MAX_STIFFNESS[0 if name.startswith("k1_") else 1]
         bad = ~((table[name] >= 0.0) & (table[name] <= limit))
         if bad.any():
-            raise ParameterError(f"{where}: line {int(np.argmax(bad)) + 2}, column {name}: "
-                                 f"{table[name][bad][0]:g} is outside [0, {limit:g}] (a spring "
-                                 "cannot push, and no tissue is stiffer)")
+            value = table[name][bad][0]
+            why = ("is negative (a spring cannot push)" if value < 0
+                   else f"is above {limit:g} (no tissue is stiffer)")
+            raise ParameterError(f"{where}: line {int(np.argmax(bad)) + 2}, column {name}: {value:g} {why}; "
+                                 f"must be in [0, {limit:g}]")
     return table
 
 
 def read_schedule(path: str) -> dict[str, np.ndarray]:
     """The schedule's columns, checked: ParameterError naming the file otherwise."""
     p = Path(path)
-    if not p.is_file():
-        raise ParameterError(f"parameter schedule_file = {path!r}: no such file")
-    return _read(str(p), p.stat().st_mtime_ns)
+    try:
+        mtime_ns = p.stat().st_mtime_ns
+    except OSError:
+        raise ParameterError(f"parameter schedule_file = {path!r}: no such file") from None
+    return _read(str(p), mtime_ns)
 
 
 def schedule_path(p: Params) -> str:
