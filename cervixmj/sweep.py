@@ -355,8 +355,12 @@ def run(cfg: Mapping[str, Any], out_dir: str | Path, *, chunk_size: int = CHUNK_
 
 def check_scheduler(address: str) -> None:
     """A Dask scheduler address, checked before any work: ``tcp://host:port`` or ``host:port``."""
-    if not re.fullmatch(r"((tcp|tls|ucx|ws|wss)://)?\[?[A-Za-z0-9_.:-]+\]?:[0-9]{1,5}", address or ""):
-        raise ParameterError(f"--scheduler {address!r}: expected an address like tcp://host:8786")
+    match = re.fullmatch(r"((tcp|tls|ucx|ws|wss)://)?\[?[A-Za-z0-9_.:-]+\]?:([0-9]{1,5})", address or "")
+    if not match:
+        raise ParameterError(f"--scheduler {one_line(repr(address), 120)}: expected an address like "
+                             "tcp://host:8786")
+    if not 1 <= int(match.group(3)) <= 65535:
+        raise ParameterError(f"--scheduler {address!r}: port {int(match.group(3))} must be in [1, 65535]")
 
 
 def run_sweep(sweep: Sweep, *, scheduler: str | None = None, dask_local: int | None = None,

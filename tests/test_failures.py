@@ -483,6 +483,14 @@ def test_a_toml_file_may_start_with_a_byte_order_mark(tmp_path, capsys):
     assert load(cfg).pin_gain == 5.0
 
 
+def test_an_accelerated_run_names_the_value_given_not_the_compressed_one(tmp_path, capsys):
+    """The phantom's refusal named 2520000.0, the rate compressed 25,200 times, not the 100 given."""
+    err = one_line_error(capsys, 2, ["phantom", "--duration-s", "1", "--set",
+                                     "target_dilation_rate_cm_per_h=100", "--out", str(tmp_path / "o")])
+    assert err.startswith("cervixmj: error: parameter target_dilation_rate_cm_per_h = 100: compressed")
+    assert "use a longer --duration-s" in err and not (tmp_path / "o").exists()
+
+
 def test_a_law_whose_springs_leave_their_range_fails_the_run(tmp_path, capsys):
     """A law is a plug-in: a K beyond MAX_STIFFNESS (or NaN) fails its run in one line, as a
     state beyond the mechanism's bounds does, instead of reaching the outputs."""
@@ -549,6 +557,10 @@ def test_a_bad_scheduler_address_is_refused_before_work(tmp_path, capsys):
         err = one_line_error(capsys, 2, ["sweep", "--config", str(cfg), "--out", str(tmp_path / "o"),
                                          "--scheduler", address])
         assert "expected an address like tcp://host:8786" in err
+    for address in ("tcp://h:99999", "h:0"):  # (99999 passed --check)
+        err = one_line_error(capsys, 2, ["sweep", "--check", "--config", str(cfg), "--out",
+                                         str(tmp_path / "o"), "--scheduler", address])
+        assert "must be in [1, 65535]" in err
     assert not (tmp_path / "o").exists()
 
 

@@ -89,6 +89,14 @@ def accelerate(p: Params, duration_s: float, what: str = "duration_s",
     s = time_scale(p, duration_s)
     changes: dict[str, float] = {name: getattr(p, name) / s for name in DIVIDED + DURATIONS}
     changes.update({name: getattr(p, name) * s for name in RATES})
+    for name, value in changes.items():  # refused as given, not as compressed
+        try:
+            PARAMS[name].check(value)
+        except ParameterError:
+            raise ParameterError(
+                f"parameter {name} = {getattr(p, name):g}: compressed {s:.4g}x into {what} = "
+                f"{duration_s:g} s it would be {value:g}, outside its range "
+                f"{PARAMS[name].bounds.describe()[3:]}; use a longer {what}") from None
     changes.update(
         max_time_h=duration_s / 3600.0,
         armature_time_s=0.0,
