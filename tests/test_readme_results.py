@@ -113,3 +113,32 @@ def test_no_measurement_diary_outside_the_generated_blocks():
     prose = results.BLOCK.sub("", (ROOT / "README.md").read_text(encoding="utf-8"))
     assert re.findall(r"\b20\d\d-\d\d-\d\d\b", prose) == []
     assert re.findall(r"(?i)re-measured|measured on this", prose) == []
+
+
+def test_the_ranges_docs_failures_md_quotes_are_the_codes():
+    """docs/failures.md gave 1e-3 as sample_interval_s's minimum where the code has 1e-4:
+    every "`name` >= x" and "`name` in [a, b]" it quotes is the parameter's own bound."""
+    import re
+
+    from cervixmj.params import PARAMS
+
+    text = (ROOT / "docs" / "failures.md").read_text()
+    quoted = re.findall(r"`(\w+)` ≥ ([0-9]+(?:\.[0-9]+)?(?:e[+-]?[0-9]+)?)", text)
+    assert len(quoted) >= 5
+    for name, lo in quoted:
+        assert PARAMS[name].bounds.lo == float(lo), name
+    for name, lo, hi in re.findall(r"`(\w+)` in \[([0-9.e+-]+), ([0-9.e+-]+)\]", text):
+        assert (PARAMS[name].bounds.lo, PARAMS[name].bounds.hi) == (float(lo), float(hi)), name
+
+
+def test_the_readme_says_what_a_schedule_runs_desired_rate_holds(tmp_path):
+    """The README said the schedule law's desired_rate_cm_per_h was empty; it is nan."""
+    from cervixmj.cli import main
+
+    assert main(["simulate", "--set", "tissue_law=schedule", "--set", "max_time_h=0.1",
+                 "--out", str(tmp_path / "o")]) == 0
+    lines = [row for row in (tmp_path / "o" / "trajectory.csv").read_text().splitlines()
+             if not row.startswith("#")]
+    column = lines[0].split(",").index("desired_rate_cm_per_h")
+    assert {row.split(",")[column] for row in lines[1:]} == {"nan"}
+    assert "`nan` in every row under the `schedule`" in " ".join((ROOT / "README.md").read_text().split())
