@@ -297,7 +297,7 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
         ended[i] = t[i] - h[i] + j * h[i] / m
         state = np.zeros((nsim, b_dev.stop - b_dev.start))
         if has_state:  # what the substeps saw on the way (the deepest contact, ...)
-            state[i] = binding.through(np.array(states))
+            state[i] = binding.through(np.array(states), float(h[i]) / m)
         record(n, np.zeros(nsim, dtype=bool), ended, desired, k, state, slice(i, i + 1))
 
     def stop(i: int, error: Exception | None = None) -> None:

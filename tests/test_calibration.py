@@ -137,3 +137,7 @@ def test_halving_the_step_moves_the_fitted_outputs_by_under_one_percent(delaney)
     for (fill, coarse), run in zip(delaney.items(), fine):
         for name in ("dilation_after_expulsion_cm", "expulsion_time_h"):
             assert run.summary[name] == pytest.approx(coarse[name], rel=0.01), (fill, name)
+        # the squeeze through the os, inside the step it leaves in (1 s means): within 5 %
+        # (the last held step's force was 29.6, 32.7, 40.4 N for 60 mL at 10, 5, 2.5 s)
+        name = "peak_contact_force_N"
+        assert run.summary[name] == pytest.approx(coarse[name], rel=0.05), (fill, name)

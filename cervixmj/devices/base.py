@@ -47,9 +47,9 @@ class Binding:
         further in a substep than a contact can follow (docs/numerics.md, "Substeps")."""
         return np.zeros(before.shape[0], dtype=bool)
 
-    def through(self, states: np.ndarray) -> np.ndarray:
+    def through(self, states: np.ndarray, substep_s: float) -> np.ndarray:
         """The state to log for a step that ended at an event, from the states after each of
-        its substeps (the last one by default)."""
+        its substeps (``substep_s`` long; the last one by default)."""
         return states[-1]
 
     def check(self, state: np.ndarray, t_s: float, p: Params) -> str | Exception | None:

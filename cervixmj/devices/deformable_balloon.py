@@ -340,9 +340,9 @@ class _DeformableBinding(BalloonBinding):
         squeezed = np.abs(after[:, self.w] - before[:, self.w])
         return super().refine(before, after, substeps) | (squeezed > STEP_MOVE_M * substeps)
 
-    def through(self, states: np.ndarray) -> np.ndarray:
+    def through(self, states: np.ndarray, substep_s: float) -> np.ndarray:
         """The rigid balloon's, with the passage's narrowest width and largest volume error."""
-        last = super().through(states)
+        last = super().through(states, substep_s)
         last[self.w] = states[:, self.w].min()
         last[self.w + 2] = states[np.argmax(np.abs(states[:, self.w + 2])), self.w + 2]
         return last

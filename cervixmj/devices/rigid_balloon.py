@@ -31,6 +31,9 @@ FRAGMENT_XML = MODELS_DIR / "rigid_balloon.xml"
 #: The balloon starts resting on the closed inner os, 10 um into it, so that its contacts
 #: exist from the first step (a 10 s step from rest would otherwise carry it through).
 GAP_M = -1e-5
+#: Forces in the step a balloon leaves in are reported as their largest mean over this
+#: window (s): the squeeze at passage, without a single substep's spike (BalloonBinding.through).
+FORCE_WINDOW_S = 1.0
 #: A contact this deep means the contact did not hold at this timestep: the walls gave way
 #: by a millimetre (the defaults stay under 0.05 cm; docs/full-model.md).
 TUNNEL_DEPTH_M = 0.001
@@ -177,11 +180,18 @@ class BalloonBinding(Binding):
         moved = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm's arithmetic, without its overhead
         return (moved > STEP_MOVE_M * substeps) | (after[:, 4] > TUNNEL_DEPTH_M / 2.0)
 
-    def through(self, states: np.ndarray) -> np.ndarray:
-        """The last substep's state, with the deepest contact of the passage."""
-        # (the per-arm forces are the last substep's, like the total)
+    def through(self, states: np.ndarray, substep_s: float) -> np.ndarray:
+        """The last substep's state, with the deepest contact of the passage and its largest
+        contact forces (total and per arm), each a mean over FORCE_WINDOW_S: the largest
+        forces of a run come as the balloon squeezes through the os, inside the step it
+        leaves in, and a single substep's (a contact coming or going) is no force the tissue
+        feels: one 5 ms substep of 81-111 N stood out of a rise to 45 N."""
         last = states[-1].copy()
         last[4] = states[:, 4].max()
+        n = min(len(states), max(1, round(FORCE_WINDOW_S / substep_s)))
+        forces = np.r_[3, 5:states.shape[1]] if states.shape[1] > 5 else np.array([3])
+        window = np.cumsum(np.vstack([np.zeros(len(forces)), states[:, forces]]), axis=0)
+        last[forces] = ((window[n:] - window[:-n]) / n).max(axis=0)
         return last
 
     def failure(self, state: np.ndarray, t_s: float, p: Params) -> RuntimeError | None:
@@ -240,7 +250,7 @@ class BalloonBinding(Binding):
             "dilation_at_expulsion_cm": float(columns["dilation_cm"][-1]) if expelled else None,
             # While the balloon is held: the step in which it passes the os is an event
             # shorter than a step, whose forces depend on the step size (docs/full-model.md).
-            "peak_contact_force_N": float(state[held, 3].max()),
+            "peak_contact_force_N": float(state[:, 3].max()),  # the passage included
             "max_penetration_cm": float(100 * state[:, 4].max()),  # passage included
             "final_balloon_z_cm": float(columns["balloon_z_cm"][-1]),  # at the end time
             # A rigid balloon passes at its own size and holds its water exactly.
@@ -248,9 +258,9 @@ class BalloonBinding(Binding):
             "balloon_length_at_expulsion_cm": 200 * semi_axes_m(p)[1] if expelled else None,
             "max_volume_error_pct": 0.0,
             "balloon_volume_ml": 1e3 * mass_kg(p),  # the fill, or a shape file's own volume
-            **{f"peak_contact_force_N_arm{k}": float(state[held, 5 + k].max())
+            **{f"peak_contact_force_N_arm{k}": float(state[:, 5 + k].max())
                for k in range(len(self.per_arm))},
-            **({"peak_arm_contact_force_N": float(state[held, 5:5 + len(self.per_arm)].max())}
+            **({"peak_arm_contact_force_N": float(state[:, 5:5 + len(self.per_arm)].max())}
                if len(self.per_arm) else {}),
         }
 
