@@ -165,23 +165,24 @@ def test_bench_model_has_geared_motors_and_the_cervix_arms():
 # --- the protocol's messages -------------------------------------------------------------
 
 def test_messages_round_trip_and_bad_ones_are_refused():
-    state = protocol.message("state", seq=3, t_s=0.003, q=[0.1] * 8, qdot=[0.0] * 8)
+    state = protocol.message(protocol.State, seq=3, t_s=0.003, q=[0.1] * 8, qdot=[0.0] * 8)
     line = protocol.encode(state)
     assert line.endswith(b"\n") and line.count(b"\n") == 1
-    assert protocol.decode(line) == state
+    assert protocol.decode(line, protocol.BENCH) == state
     bad = {b'{"v": 2, "type": "state"}': "protocol version 2: this side speaks version 1",
-           b'{"v": 1, "type": "torques"}': "unknown message type 'torques'",
-           b'{"v": 1, "type": "state", "seq": 1}': "state message without t_s, q, qdot",
+           b'{"v": 1, "type": "torques"}': "unknown message type 'torques': a bench sends hello, state",
+           b'{"v": 1, "type": "command", "seq": 1}': "unknown message type 'command'",
+           b'{"v": 1, "type": "state", "seq": 1}': "state message: Object missing required field `t_s`",
+           b'{"v": 1, "type": "state", "seq": 1, "t_s": 0, "q": [1], "qdot": [1], "x": 1}':
+               "unknown field `x`",
            b"[1, 2]": "must be a JSON object", b"not json": "not a JSON line"}
     for text, why in bad.items():
         with pytest.raises(protocol.ProtocolError, match=why):
-            protocol.decode(text)
-    with pytest.raises(ValueError):  # JSON has no NaN: nothing non-finite goes out
-        protocol.encode(protocol.message("command", seq=0, k=[math.nan] * 8))
-    with pytest.raises(protocol.ProtocolError, match="expected a list of 8 numbers"):
-        protocol.vector({"type": "command", "k": [1.0] * 7}, "k", 8)
-    with pytest.raises(protocol.ProtocolError, match="finite"):
-        protocol.vector({"type": "command", "k": [1.0] * 7 + [True]}, "k", 8)
+            protocol.decode(text, protocol.BENCH)
+    with pytest.raises(protocol.InvalidMessage, match="at `\\$.k\\[0\\]`"):  # no NaN goes out
+        protocol.encode(protocol.message(protocol.Command, seq=0, k=[math.nan] * 8))
+    with pytest.raises(protocol.InvalidMessage, match="Expected `float`"):
+        protocol.encode(protocol.message(protocol.Command, seq=0, k=[1.0] * 7 + ["1"]))
 
 
 # --- the bench's physics and drives, over TCP ------------------------------------------
@@ -226,23 +227,28 @@ def test_constant_springs_settle_at_the_static_balance_and_a_stopped_controller_
 
 
 def test_torque_commands_act_one_cycle_late_and_are_clipped_to_the_motor_limit(tmp_path):
-    """A raw client: commands of feed-forward torque only. The bench's log shows each one
-    from the cycle after its state, and a torque above the motors' limit clipped to it."""
+    """A raw client: commands of feed-forward torque, then the stiffest spring the drives
+    take pulling R1 half a turn away. The bench's log shows each one from the cycle after
+    its state, and the spring's torque (K pi, 79 N m) clipped to the motors' 0.2 N m."""
     proc, first = _start_bench("--tcp", "0", "--duration-s", str(D_S), "--out", str(tmp_path / "b"),
                                "--log-every", "1")
-    sent = [0.001 * (n + 1) for n in range(5)] + [1.0]  # N m on every R1; 1 N m > the 0.2 limit
+    sent = [0.001 * (n + 1) for n in range(5)]  # N m on every R1
     with protocol.SocketLink.connect(int(first.rsplit(":", 1)[1])) as link:
-        link.send(protocol.message("hello", role="controller"))
-        hello = link.receive(10.0)
-        assert hello["type"] == "hello" and hello["control_rate_hz"] == 1000.0 and len(hello["motors"]) == 8
-        assert hello["motors"][0] == {"name": "R1_0", "joint": "hinge", "q_unit": "rad", "qdot_unit": "rad/s",
-                                      "effort_unit": "N m"}
+        link.send(protocol.message(protocol.ControllerHello, role="controller"))
+        hello = link.receive(10.0, protocol.BENCH)
+        assert isinstance(hello, protocol.BenchHello) and hello.control_rate_hz == 1000.0
+        assert len(hello.motors) == 8
+        assert hello.motors[0] == protocol.Motor("R1_0", "hinge", "rad", "rad/s", "N m")
         for n, tau in enumerate(sent):
-            state = link.receive(10.0)
-            assert state["type"] == "state" and state["seq"] == n
-            link.send(protocol.message("command", seq=n, tau_ff=[tau, 0.0] * 4))
-        assert link.receive(10.0)["seq"] == len(sent)
-        link.send(protocol.message("bye", reason="done"))
+            state = link.receive(10.0, protocol.BENCH)
+            assert isinstance(state, protocol.State) and state.seq == n
+            link.send(protocol.message(protocol.Command, seq=n, tau_ff=[tau, 0.0] * 4))
+        assert link.receive(10.0, protocol.BENCH).seq == 5
+        k_max, q_max = hello.stiffness_limit[0], hello.position_limit[0]
+        assert k_max * q_max > 100 * hello.effort_limit[0]
+        link.send(protocol.message(protocol.Command, seq=5, k=[k_max, 0.0] * 4, q_ref=[q_max, 0.0] * 4))
+        assert link.receive(10.0, protocol.BENCH).seq == 6
+        link.send(protocol.message(protocol.Bye, reason="done"))
     rc, out, _ = _finish(proc)
     assert rc == 0 and "the controller ended the session (done)" in out
     cols = read_csv(tmp_path / "b" / "trajectory.csv")
@@ -322,21 +328,21 @@ def test_a_controller_killed_silent_or_stale_stops_the_bench_at_zero_torque(tmp_
         proc, first = _start_bench("--tcp", "0", "--duration-s", str(D_S), "--out", str(out),
                                    "--timeout-s", "0.5", "--log-every", "1")
         link = protocol.SocketLink.connect(int(first.rsplit(":", 1)[1]))
-        link.send(protocol.message("hello", role="controller"))
-        link.receive(10.0)
+        link.send(protocol.message(protocol.ControllerHello, role="controller"))
+        link.receive(10.0, protocol.BENCH)
         for n in range(20):
-            link.receive(10.0)
-            link.send(protocol.message("command", seq=n, k=[0.05, 0.0] * 4, b=[0.005, 0.005] * 4))
-        assert link.receive(10.0)["seq"] == 20  # never answered
+            link.receive(10.0, protocol.BENCH)
+            link.send(protocol.message(protocol.Command, seq=n, k=[0.05, 0.0] * 4, b=[0.005, 0.005] * 4))
+        assert link.receive(10.0, protocol.BENCH).seq == 20  # never answered
         if how == "killed":  # linger 0: close with a reset, as for a killed process
             link.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
             link.close()
         elif how == "stale":
-            link.send(protocol.message("command", seq=19, k=[0.05, 0.0] * 4))
+            link.send(protocol.message(protocol.Command, seq=19, k=[0.05, 0.0] * 4))
         rc, _, err = _finish(proc)
         if how != "killed":  # the bench said why before it left
             with pytest.raises(protocol.PeerError, match=why):
-                link.receive(5.0)
+                link.receive(5.0, protocol.BENCH)
             link.close()
         assert rc == 1 and err.count("\n") == 1
         assert why in err and "motors at zero torque" in err
@@ -402,7 +408,7 @@ def test_a_controller_with_no_bench_there_or_another_version_is_refused(capsys):
     with protocol.SocketLink.connect(int(first.rsplit(":", 1)[1])) as link:
         link._write(b'{"v": 2, "type": "hello", "role": "controller"}\n')
         with pytest.raises(protocol.PeerError, match="protocol version 2: this side speaks version 1"):
-            link.receive(10.0)
+            link.receive(10.0, protocol.BENCH)
     rc, _, err = _finish(proc)
     assert rc == 1 and "protocol error: protocol version 2" in err
 

@@ -11,12 +11,13 @@ instead of letting it drive on old commands. Choices and measurements: docs/phan
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import signal
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,16 +30,25 @@ from cervixmj.induction import Induction
 from cervixmj.laws.base import Observation, Passive
 from cervixmj.model import MODELS_DIR
 from cervixmj.outputs import atomic_write, csv_text
-from cervixmj.parameter import ParameterError
+from cervixmj.parameter import ParameterError, one_line
 from cervixmj.params import Params
 from cervixmj.phantom import protocol
 from cervixmj.phantom.controller import PhantomController
+from cervixmj.phantom.motors import drive_limits
 from cervixmj.phantom.protocol import (
+    CONTROLLER,
     TIMEOUT_S,
+    BenchHello,
+    Bye,
+    ControllerHello,
+    Error,
+    InvalidMessage,
     Link,
     LinkClosed,
     PeerError,
     ProtocolError,
+    State,
+    kind,
     receive,
 )
 from cervixmj.simulation import law_step
@@ -69,6 +79,18 @@ def stop_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
+@contextlib.contextmanager
+def warnings_into(messages: list[str]) -> Iterator[None]:
+    """MuJoCo's warnings into ``messages`` while the block runs, as cervixmj/simulation.py
+    routes them: by default MuJoCo prints them on stdout and appends them to MUJOCO_LOG.TXT."""
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(messages.append)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
 class Hardware:
     """The bench's MuJoCo model and what its drives see and do: encoders, PD, torque limits,
     and the load's programme. Advances one 1 kHz control cycle at a time."""
@@ -90,7 +112,10 @@ class Hardware:
         self.p1 = m.jnt_qposadr[[m.joint(f"P1_{k}").id for k in range(N_ARMS)]]
         self.p2 = m.jnt_qposadr[[m.joint(f"P2_{k}").id for k in range(N_ARMS)]]
         self.gear = m.actuator_gear[self.motors, 0].copy()
-        self.limit = m.actuator_forcerange[self.motors, 1] * self.gear  # at the joint
+        link_m = float(np.linalg.norm(m.site("arm_tip_0").pos))  # the arm's length l
+        #: what the drives act on and measure: a command outside it is refused
+        self.limits = drive_limits(m, self.motors, MOTORS, self.period_s, link_m)
+        self.limit = self.limits.effort  # the torque limit at the joint
         self.resolution = 2.0 * math.pi / (encoder_counts_per_rev * self.gear)  # rad or m per count
         self.counts_per_rev = encoder_counts_per_rev
         # The load's programme, every cycle of the run at once: a quarter of the traction per os.
@@ -118,7 +143,7 @@ class Hardware:
         return q, qdot
 
     def take(self, command: Sequence[Sequence[float]]) -> None:
-        """A new command (tau_ff, k, b, q_ref per motor) for the drives' PD law."""
+        """A new command (tau_ff, k, b, q_ref per motor, within ``limits``) for the drives' PD law."""
         self.command = tuple(np.array(v, dtype=float) for v in command)
 
     def drive(self, q: np.ndarray, qdot: np.ndarray) -> None:
@@ -147,14 +172,14 @@ class Hardware:
         """The arms' mean opening radius less s_init (their P1), m."""
         return float(np.add.reduce(self.data.qpos[self.p1])) / N_ARMS
 
-    def hello(self, timeout_s: float, command_every: int) -> dict[str, Any]:
+    def hello(self, timeout_s: float, command_every: int) -> BenchHello:
         """The bench's hello: its motors, rates, encoders and limits."""
         return protocol.message(
-            "hello", role="bench", motors=protocol.motor_table(MOTORS, self.kinds),
+            BenchHello, role="bench", motors=protocol.motor_table(MOTORS, self.kinds),
             control_rate_hz=1.0 / self.period_s, encoder_counts_per_rev=self.counts_per_rev,
             encoder_resolution=self.resolution.tolist(), gear=self.gear.tolist(),
-            effort_limit=self.limit.tolist(), timeout_s=timeout_s,
-            command_fields=list(protocol.COMMAND_FIELDS), state_every_cycles=command_every)
+            timeout_s=timeout_s, command_fields=list(protocol.COMMAND_FIELDS),
+            state_every_cycles=command_every, **self.limits.hello_fields())
 
 
 @dataclasses.dataclass
@@ -186,7 +211,7 @@ def run_bench(link: Link, p: Params, *, timeout_s: float = TIMEOUT_S, out: Path 
               log_every: int = 10, control_rate_hz: float = CONTROL_RATE_HZ,
               encoder_counts_per_rev: int = ENCODER_COUNTS_PER_REV,
               first_message_s: float | None = None, command_every: int = 1,
-              on_start: Callable[[dict[str, Any]], None] | None = None
+              on_start: Callable[[ControllerHello], None] | None = None
               ) -> tuple[str, int, dict[str, Any]]:
     """Serve one session on ``link``: wait for the controller's hello, then step the bench in
     lockstep until full dilation, ``max_time_h``, or the session ends otherwise.
@@ -197,17 +222,21 @@ def run_bench(link: Link, p: Params, *, timeout_s: float = TIMEOUT_S, out: Path 
     ``out``/trajectory.csv and summary.json whatever the end, the last row at zero torque.
     Exit codes:
     0 the induction ended or the controller said bye; 1 the controller vanished, fell
-    silent for ``timeout_s`` or broke the protocol; 130 this bench was stopped (Ctrl-C, or
-    SIGTERM after :func:`stop_on_sigterm`), the controller being told. The controller's
-    hello may take ``first_message_s`` (default ``timeout_s``); ``on_start(hello)`` is called
-    once it has come and been answered.
+    silent for ``timeout_s``, broke the protocol or sent a command outside the drives'
+    limits (``Hardware.limits``; the drives never act on it), or the physics failed (a
+    MuJoCo warning: the warnings go to the session's end, never to stdout or
+    MUJOCO_LOG.TXT); 130 this bench was stopped (Ctrl-C, or SIGTERM after
+    :func:`stop_on_sigterm`), the controller being told. The controller's hello may take
+    ``first_message_s`` (default ``timeout_s``); ``on_start(hello)`` is called once it has
+    come and been answered.
     """
     hw = Hardware(p, control_rate_hz, encoder_counts_per_rev)
     log = Log(max(1, log_every))
     session = _BenchSession(link, hw, log, timeout_s, command_every)
     tic = time.perf_counter()
     try:
-        session.serve(first_message_s or timeout_s, on_start)
+        with warnings_into(session.warnings):
+            session.serve(first_message_s or timeout_s, on_start)
     except Stopped as end:
         hw.release()
         log.add(hw, hw.cycle, force=True)
@@ -230,13 +259,14 @@ class _BenchSession:
         self.stop_m = kinematics.p1_at_dilation(p.full_dilation_cm, p.initial_opening_m)
         self.max_s = p.max_time_h * 3600.0
         self.latency_s: list[float] = []  # from sending a state to holding its answer
+        self.warnings: list[str] = []  # MuJoCo's, while the session runs
 
-    def serve(self, first_message_s: float, on_start: Callable[[dict[str, Any]], None] | None) -> None:
+    def serve(self, first_message_s: float, on_start: Callable[[ControllerHello], None] | None) -> None:
         link, hw = self.link, self.hw
         try:
-            hello = receive(link, first_message_s, "hello from the controller")
-            if hello["type"] != "hello" or hello.get("role") != "controller":
-                raise ProtocolError(f"expected the controller's hello, got a {hello['type']} message")
+            hello = receive(link, first_message_s, "hello from the controller", CONTROLLER)
+            if not isinstance(hello, ControllerHello):
+                raise ProtocolError(f"expected the controller's hello, got a {kind(hello)} message")
             link.send(hw.hello(self.timeout_s, self.every))
             if on_start is not None:
                 on_start(hello)
@@ -244,18 +274,21 @@ class _BenchSession:
             while True:
                 self._cycle()
         except KeyboardInterrupt:
-            link.say_goodbye("bye", f"bench stopped at t = {hw.t_s:.3f} s")
+            link.say_goodbye(Bye, f"bench stopped at t = {hw.t_s:.3f} s")
             raise Stopped("bench stopped (interrupted); the controller was told", 130) from None
         except PeerError as exc:
             raise Stopped(f"the controller reported an error: {exc}", 1) from None
         except LinkClosed as exc:
             raise Stopped(f"lost the controller: {exc}", 1) from None
         except TimeoutError as exc:
-            link.say_goodbye("error", f"bench: {exc}")
+            link.say_goodbye(Error, f"bench: {exc}")
             raise Stopped(str(exc), 1) from None
         except ProtocolError as exc:
-            link.say_goodbye("error", f"bench refused a message: {exc}")
+            link.say_goodbye(Error, f"bench refused a message: {exc}")
             raise Stopped(f"protocol error: {exc}", 1) from None
+        except InvalidMessage as exc:  # a state of this bench's own that is not one: say so, stop
+            link.say_goodbye(Error, f"bench failed: {exc}")
+            raise Stopped(f"bench failed: {exc}", 1) from None
 
     def _cycle(self) -> None:
         """One 1 kHz cycle: measure; every ``command_every`` cycles send the state; step
@@ -267,8 +300,12 @@ class _BenchSession:
         q, qdot = hw.measure()
         if n % every == 0:
             self.sent_s = time.perf_counter()
-            link.send(protocol.message("state", seq=n, t_s=hw.t_s, q=q.tolist(), qdot=qdot.tolist()))
+            link.send(protocol.message(State, seq=n, t_s=hw.t_s, q=q.tolist(), qdot=qdot.tolist()))
         hw.advance()  # while the controller answers
+        if self.warnings:  # MuJoCo reset or refused the state: what follows would not be physics
+            why = f"the bench's physics failed at t = {hw.t_s:.3f} s: {one_line(self.warnings[0], 200)}"
+            link.say_goodbye(Error, f"bench: {why}")
+            raise Stopped(why, 1)
         if n % every == every - 1:
             hw.take(self._command(n - every + 1))
             self.latency_s.append(time.perf_counter() - self.sent_s)
@@ -277,21 +314,17 @@ class _BenchSession:
         opening = hw.opening_m()
         if opening >= self.stop_m or hw.t_s >= self.max_s - 0.5 * hw.period_s:
             why = "full_dilation" if opening >= self.stop_m else "max_time"
-            link.say_goodbye("bye", f"induction ended: {why} at t = {hw.t_s:.3f} s")
+            link.say_goodbye(Bye, f"induction ended: {why} at t = {hw.t_s:.3f} s")
             raise Stopped(f"induction ended: {why} at t = {hw.t_s:.3f} s", 0)
 
-    def _command(self, seq: int) -> tuple[list[float], ...]:
-        """The controller's answer to state ``seq``: nothing else is acted on."""
-        cmd = receive(self.link, self.timeout_s, f"command for state {seq}")
-        if cmd["type"] == "bye":
-            raise Stopped(f"the controller ended the session ({cmd['reason']}) at t = "
+    def _command(self, seq: int) -> tuple[np.ndarray, ...]:
+        """The controller's answer to state ``seq`` within the drives' limits: nothing else
+        is acted on."""
+        cmd = receive(self.link, self.timeout_s, f"command for state {seq}", CONTROLLER)
+        if isinstance(cmd, Bye):
+            raise Stopped(f"the controller ended the session ({cmd.reason}) at t = "
                           f"{self.hw.t_s:.3f} s", 0)
-        if cmd["type"] != "command":
-            raise ProtocolError(f"expected a command, got a {cmd['type']} message")
-        if cmd["seq"] != seq:  # never act on an answer to another state
-            raise ProtocolError(f"a command for state {cmd['seq']!r} while state {seq} waits for "
-                                "its own: stale or out of order")
-        return protocol.command_vectors(cmd, len(MOTORS))
+        return protocol.check_command(cmd, seq, self.hw.limits)
 
 
 def _summary(hw: Hardware, p: Params, end: Stopped, session: _BenchSession, wall_s: float
@@ -494,5 +527,5 @@ def hil_command(args: Any) -> None:
         raise ParameterError(f"{where}: no bench there ({getattr(exc, 'strerror', None) or exc})") from None
     stop_on_sigterm()
     with link:
-        reason, code = protocol.drive(link, controller, timeout_s=args.timeout_s)
+        reason, code = protocol.drive(link, controller, timeout_s=args.timeout_s, motors=MOTORS)
     _end("hil", reason, code)

@@ -1,19 +1,25 @@
 """What each motor does in a run (efforts, speeds), and the impedance stream that commands
 it: ``time_s`` and, per motor, ``stiffness``, ``damping``, ``q_ref`` at the controller's
-rate, written as motor_commands.csv (with a commented header) and motor_commands.parquet.
+rate, written as motor_commands.csv (with a commented header) and motor_commands.parquet;
+and what a bench's drives can do (:func:`drive_limits`), which bounds every command and
+state on the wire.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
+from collections.abc import Sequence
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from cervixmj import variants
 from cervixmj.outputs import atomic_write, csv_text
 from cervixmj.phantom.controller import Motor, motors
+from cervixmj.phantom.protocol import DriveLimits
 from cervixmj.trajectory import Trajectory
 
 
@@ -105,3 +111,29 @@ def write(stream: dict[str, np.ndarray], lines: list[str], folder: Path) -> list
     table = pa.table(stream).replace_schema_metadata({"cervixmj": json.dumps({"header": lines})})
     pq.write_table(table, parquet_path)
     return [csv_path, parquet_path]
+
+
+def drive_limits(model: mujoco.MjModel, actuators: Sequence[int], names: Sequence[str],
+                 period_s: float, link_m: float) -> DriveLimits:
+    """The limits of a bench's drives (``actuators``: its motors, torque sources on joints),
+    from its model, with ``period_s`` the drives' cycle h and ``link_m`` the arm's length l:
+
+    * effort: the motor's torque limit (``forcerange``) through its gear;
+    * stiffness K <= J / (4 h^2) and damping B <= J / h, J the rotor's inertia reflected
+      through the gear (the joint's armature): the drive's PD acts one cycle late on a rate
+      that is a one-cycle difference, and that loop is stable only while c = B h / J < 1
+      and K h^2 / J < c (1 - c), at most 1/4 (c = 1/2): no stiffer spring and no stronger
+      damper is stable at all (the box's corners are not all stable: it is the outer bound);
+    * position: the linkage's travel, half a turn on a pin (R1) and 2 l on the lateral
+      slide (P1 = l (1 - cos theta), the os at its farthest);
+    * speed: the whole travel in one cycle; faster, an encoder reading cannot be told from
+      one that moved the other way.
+    """
+    joints = model.actuator_trnid[actuators, 0]
+    inertia = model.dof_armature[model.jnt_dofadr[joints]]
+    gear = model.actuator_gear[actuators, 0]
+    hinge = model.jnt_type[joints] == mujoco.mjtJoint.mjJNT_HINGE
+    position = np.where(hinge, math.pi, 2.0 * link_m)
+    effort = model.actuator_forcerange[actuators, 1] * gear
+    return DriveLimits(tuple(names), position, position / period_s, effort,
+                       inertia / (4.0 * period_s**2), inertia / period_s)
