@@ -4,16 +4,20 @@ the simulator computes; either side stopping ends the session cleanly on both.""
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
+import re
 import signal
 import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 import tty
+from collections.abc import Sequence
 from pathlib import Path
 
 import mujoco
@@ -411,6 +415,219 @@ def test_a_controller_with_no_bench_there_or_another_version_is_refused(capsys):
             link.receive(10.0, protocol.BENCH)
     rc, _, err = _finish(proc)
     assert rc == 1 and "protocol error: protocol version 2" in err
+
+
+# --- what a side refuses: commands outside the drives' limits, bad types, nesting --------
+
+def _raw_session(first: str) -> protocol.SocketLink:
+    """A raw controller connected to a bench, past the handshake."""
+    link = protocol.SocketLink.connect(int(first.rsplit(":", 1)[1]))
+    link.send(protocol.message(protocol.ControllerHello, role="controller"))
+    assert isinstance(link.receive(10.0, protocol.BENCH), protocol.BenchHello)
+    return link
+
+
+@pytest.mark.parametrize("command, why", [
+    ({"k": [1e300, 0.0] * 4}, "command.k[0] (R1_0) = 1e+300: outside the drive's range [0, 25]"),
+    ({"tau_ff": [0.0, 1e308] * 4}, "command.tau_ff[1] (P1_0) = 1e+308: outside the drive's range [-2, 2]"),
+    ({"k": [1e308] * 8, "q_ref": [-1e308] * 8, "tau_ff": [0.1] * 8}, "command.k[0] (R1_0) = 1e+308"),
+    ({"k": [-0.01, 0.0] * 4}, "command.k[0] (R1_0) = -0.01: outside the drive's range [0, 25]"),
+    ({"b": [0.005, -1.0] * 4}, "command.b[1] (P1_0) = -1: outside the drive's range [0, 10]"),
+    ({"q_ref": [4.0, 0.0] * 4}, "command.q_ref[0] (R1_0) = 4: outside the drive's range [-3.14159, 3.14159]"),
+    ({"k": [0.05] * 7}, "command.k: 7 values for the bench's 8 motors"),
+])
+def test_a_command_outside_the_drives_limits_is_refused_at_zero_torque(command, why, tmp_path):
+    """Three good commands, then one the drives cannot take (before: a NaN torque, which
+    MuJoCo answered by resetting the state and the bench by "full_dilation", exit 0, or
+    drives saturated in silence). The bench tells the controller, stops at zero torque,
+    logs why and exits 1; MuJoCo never saw the command (no warning, no MUJOCO_LOG.TXT)."""
+    (ROOT / "MUJOCO_LOG.TXT").unlink(missing_ok=True)
+    proc, first = _start_bench("--tcp", "0", "--duration-s", str(D_S), "--out", str(tmp_path / "b"),
+                               "--log-every", "1")
+    with _raw_session(first) as link:
+        for n in range(3):
+            assert link.receive(10.0, protocol.BENCH).seq == n
+            link.send(protocol.message(protocol.Command, seq=n, k=[0.05, 0.0] * 4, b=[0.005, 0.005] * 4))
+        assert link.receive(10.0, protocol.BENCH).seq == 3
+        link.send(protocol.message(protocol.Command, seq=3, **command))
+        with pytest.raises(protocol.PeerError, match=re.escape(f"bench refused a message: {why}")):
+            link.receive(10.0, protocol.BENCH)
+    rc, out, err = _finish(proc)
+    assert rc == 1 and err.count("\n") == 1 and why in err and "motors at zero torque" in err, err
+    assert "WARNING" not in out + err and not (ROOT / "MUJOCO_LOG.TXT").exists()
+    cols = read_csv(tmp_path / "b" / "trajectory.csv")
+    torques = np.array([cols[c] for c in cols if c.startswith("torque_")])
+    assert np.isfinite(torques).all() and np.all(torques[:, -1] == 0.0)
+    assert cols["time_s"][-1] == pytest.approx(0.004, abs=1e-9)  # it did not step on
+    summary = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert why in summary["end"] and max(summary["saturated_cycles"].values()) == 0
+
+
+def test_a_mujoco_warning_ends_the_session_and_reaches_neither_stdout_nor_a_log_file(
+        tmp_path, monkeypatch, capfd):
+    """The wire can no longer carry a NaN, but should the physics fail all the same (here a
+    NaN torque put into the drives directly), MuJoCo's warning ends the session as a
+    failure, the controller is told, and nothing goes to stdout or ./MUJOCO_LOG.TXT (as
+    cervixmj/simulation.py routes them)."""
+    monkeypatch.chdir(tmp_path)
+    hw = bench.Hardware(_fast())
+    ours, theirs = (protocol.SocketLink(s) for s in socket.socketpair())
+    session = bench._BenchSession(ours, hw, bench.Log(1), 1.0, 1)
+    hw.take((np.full(8, math.nan), np.zeros(8), np.zeros(8), np.zeros(8)))
+    hw.drive(*hw.measure())
+    with bench.warnings_into(session.warnings), pytest.raises(bench.Stopped) as end:
+        session._cycle()
+    assert end.value.code == 1 and "the bench's physics failed at t = 0.001 s: Nan, Inf or huge value" \
+        in end.value.reason
+    assert isinstance(theirs.receive(5.0, protocol.BENCH), protocol.State)
+    with pytest.raises(protocol.PeerError, match="bench: the bench's physics failed"):
+        theirs.receive(5.0, protocol.BENCH)
+    ours.close()
+    theirs.close()
+    assert capfd.readouterr().out == "" and list(tmp_path.iterdir()) == []
+
+
+class _FakeBench:
+    """A bench that sends the raw lines it is given, over a socket pair, in a thread: its
+    hello, then each state, reading the controller's answer to each (to the hello alone
+    when there are none); it keeps the controller's commands and the error it reported."""
+
+    def __init__(self, hello: bytes, states: Sequence[bytes] = ()):
+        self.hello, self.states = hello, list(states)
+        self.commands: list[protocol.Message | None] = []
+        self.error: str | None = None
+        ours, self._theirs = socket.socketpair()
+        self.link = protocol.SocketLink(ours)
+        self.thread = threading.Thread(target=self._serve)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        with protocol.SocketLink(self._theirs) as link:
+            try:
+                assert isinstance(link.receive(10.0, protocol.CONTROLLER), protocol.ControllerHello)
+                link._write(self.hello)
+                for line in self.states or [None]:
+                    if line is not None:
+                        link._write(line)
+                    self.commands.append(link.receive(10.0, protocol.CONTROLLER))
+            except protocol.PeerError as exc:
+                self.error = str(exc)
+            except protocol.LinkClosed:
+                pass
+
+    def finish(self) -> None:
+        self.thread.join(30.0)
+        self.link.close()
+
+
+@functools.cache
+def _bench_hello() -> bytes:
+    return protocol.encode(bench.Hardware(_fast()).hello(2.0, 1))
+
+
+def _hello_dict(**changes) -> dict:
+    return {**json.loads(_bench_hello()), **changes}
+
+
+def _line(msg: dict | str) -> bytes:
+    return (msg if isinstance(msg, str) else json.dumps(msg)).encode() + b"\n"
+
+
+def _state(seq: int = 0, t_s: float = 0.0, **changes) -> dict:
+    return {"v": 1, "type": "state", "seq": seq, "t_s": t_s, "q": [0.0] * 8, "qdot": [0.0] * 8, **changes}
+
+
+DEEP = '{"v": 1, "type": "state", "q": ' + "[" * 1000 + "]" * 1000 + "}"
+GOOD_HELLO = _line(_hello_dict())
+BAD_BENCH = {  # what a bench sent: its hello and states; why the controller refuses it
+    "rate a string": (_line(_hello_dict(control_rate_hz="1000")), [],
+                      "hello message: Expected `float`, got `str` - at `$.control_rate_hz`"),
+    "motors an int": (_line(_hello_dict(motors=8)), [], "Expected `array`, got `int` - at `$.motors`"),
+    "7 motors": (_line(_hello_dict(motors=_hello_dict()["motors"][:7])), [],
+                 "hello message: encoder_resolution has 8 values for 7 motors"),
+    "other motors": (_line(_hello_dict(motors=_hello_dict()["motors"][::-1])), [],
+                     "hello.motors: the bench has P1_3, R1_3"),
+    "version true": (_line(_hello_dict(v=True)), [], "protocol version True: this side speaks version 1"),
+    "version 1.0": (_line(_hello_dict(v=1.0)), [], "protocol version 1.0: this side speaks version 1"),
+    "type a list": (_line(_hello_dict(type=["hello"])), [], "unknown message type ['hello']: a bench sends"),
+    "t_s null": (GOOD_HELLO, [_line(_state(t_s=None))], "Expected `float`, got `null` - at `$.t_s`"),
+    "t_s inf": (GOOD_HELLO, [_line(json.dumps(_state()).replace('"t_s": 0.0', '"t_s": 1e999'))],
+                "state message: Number out of range - at `$.t_s`"),
+    "t_s backwards": (GOOD_HELLO, [_line(_state(0, 0.002)), _line(_state(1, 0.001))],
+                      "state 1 at t = 0.001 s after state 0 at t = 0.002 s: seq and t_s must increase"),
+    "seq again": (GOOD_HELLO, [_line(_state(0, 0.001)), _line(_state(0, 0.002))], "must increase"),
+    "seq a list": (GOOD_HELLO, [_line(_state(seq=[0]))], "Expected `int`, got `array` - at `$.seq`"),
+    "q 1e300": (GOOD_HELLO, [_line(_state(q=[1e300] + [0.0] * 7))],
+                "state.q[0] (R1_0) = 1e+300: outside the drive's range [-3.14159, 3.14159]"),
+    "qdot 1e308": (GOOD_HELLO, [_line(_state(qdot=[0.0] * 7 + [1e308]))],
+                   "state.qdot[7] (P1_3) = 1e+308: outside the drive's range"),
+    "nested 1000 deep": (GOOD_HELLO, [_line(DEEP)], "a message nested deeper than 8 levels"),
+    "a line of 70 kB": (GOOD_HELLO, [_line(_state(pad="x" * 70_000))], "a line longer than 65536 bytes"),
+}
+
+
+@pytest.mark.parametrize("case", BAD_BENCH)
+def test_the_controller_refuses_a_bad_hello_or_state_and_tells_the_bench(case):
+    """Before: TypeError or ValueError (an internal error) for wrong types, absurd states
+    answered, the version true or 1.0 taken as 1, a deep line a RecursionError with no word
+    to the bench. Now each is refused with an error to the bench and one line, exit 1."""
+    hello, states, why = BAD_BENCH[case]
+    fake = _FakeBench(hello, states)
+    reason, code = protocol.drive(fake.link, ConstantSprings(_fast(), 0.05, math.inf),
+                                  timeout_s=5.0, motors=bench.MOTORS)
+    fake.finish()
+    assert code == 1 and reason.startswith("protocol error: ") and why in reason, reason
+    assert fake.error is not None and fake.error.startswith("controller refused a message: ")
+    assert why in fake.error and len(fake.commands) == max(len(states) - 1, 0)  # the good ones answered
+
+
+def _cmd(**changes) -> bytes:
+    return _line({"v": 1, "type": "command", "seq": 0, "k": [0.05, 0.0] * 4, **changes})
+
+
+BAD_CONTROLLER = {  # what a controller sent: its hello, its first command; why the bench refuses it
+    "version true": ('{"v": true, "type": "hello", "role": "controller"}', None,
+                     "protocol version True: this side speaks version 1"),
+    "version 1.0": ('{"v": 1.0, "type": "hello", "role": "controller"}', None,
+                    "protocol version 1.0: this side speaks version 1"),
+    "a state": ('{"v": 1, "type": "state", "role": "controller"}', None,
+                "unknown message type 'state': a controller sends hello, command, error, bye"),
+    "seq a string": (None, _cmd(seq="0"), "command message: Expected `int`, got `str` - at `$.seq`"),
+    "seq true": (None, _cmd(seq=True), "command message: Expected `int`, got `bool` - at `$.seq`"),
+    "type a list": (None, _cmd(type=["command"]), "unknown message type ['command']"),
+    "k a string": (None, _cmd(k=["0.05"] * 8), "command message: Expected `float`, got `str` - at `$.k[0]`"),
+    "NaN": (None, _cmd().replace(b"0.05", b"NaN", 1), "not a JSON line"),
+    "a field misspelt": (None, _cmd(K=[0.05] * 8), "command message: Object contains unknown field `K`"),
+    "nested 1000 deep": (None, _line('{"v": 1, "type": "command", "k": ' + "[" * 1000 + "]" * 1000 + "}"),
+                         "a message nested deeper than 8 levels"),
+    "nested 30000 deep": (None, _line("[" * 30_000 + "]" * 30_000), "a message nested deeper than 8"),
+    "a line of 100 kB": (None, b"{" + b" " * 100_000 + b"}\n", "a line longer than 65536 bytes"),
+}
+
+
+@pytest.mark.parametrize("case", BAD_CONTROLLER)
+def test_the_bench_refuses_a_bad_hello_or_command_tells_the_controller_and_logs_it(case, tmp_path):
+    """Before: the version true or 1.0 taken as 1; a deep line ended in "maximum recursion
+    depth exceeded", no error to the controller and no log. Now: an error to the controller,
+    exit 1, the log written, its last row at zero torque."""
+    hello, command, why = BAD_CONTROLLER[case]
+    ours, theirs = socket.socketpair()
+    ended: dict = {}
+    server = threading.Thread(target=lambda: ended.update(zip(("reason", "code", "summary"), bench.run_bench(
+        protocol.SocketLink(ours), _fast(), timeout_s=5.0, out=tmp_path))))
+    server.start()
+    with protocol.SocketLink(theirs) as link:
+        link._write(hello.encode() + b"\n" if hello else b'{"v": 1, "type": "hello", "role": "controller"}\n')
+        with pytest.raises(protocol.PeerError, match=re.escape(f"bench refused a message: {why}")):
+            if command is not None:
+                assert isinstance(link.receive(5.0, protocol.BENCH), protocol.BenchHello)
+                assert link.receive(5.0, protocol.BENCH).seq == 0
+                link._write(command)
+            link.receive(5.0, protocol.BENCH)
+    server.join(30.0)
+    assert ended["code"] == 1 and ended["reason"].startswith("protocol error: ") and why in ended["reason"]
+    assert json.loads((tmp_path / "summary.json").read_text())["exit_code"] == 1
+    assert read_csv(tmp_path / "trajectory.csv")["torque_R1_0_N_m"][-1] == 0.0
 
 
 # --- real time ---------------------------------------------------------------------------

@@ -82,7 +82,7 @@ class Message(msgspec.Struct, tag_field="type", forbid_unknown_fields=True, kw_o
 
 class ControllerHello(Message, tag="hello"):
     role: Literal["controller"]
-    command: list[CommandField] | None = None  # the fields its commands carry
+    command: list[CommandField] | msgspec.UnsetType = msgspec.UNSET  # the fields its commands carry
 
 
 class Motor(msgspec.Struct, forbid_unknown_fields=True):
@@ -133,11 +133,11 @@ class State(Message, tag="state"):
 
 
 class Command(Message, tag="command"):
-    seq: Seq
-    tau_ff: Vector | None = None  # absent: zeros
-    k: Vector | None = None
-    b: Vector | None = None
-    q_ref: Vector | None = None
+    seq: Seq  # the state it answers
+    tau_ff: Vector | msgspec.UnsetType = msgspec.UNSET  # absent (not null): zeros
+    k: Vector | msgspec.UnsetType = msgspec.UNSET
+    b: Vector | msgspec.UnsetType = msgspec.UNSET
+    q_ref: Vector | msgspec.UnsetType = msgspec.UNSET
 
 
 class Error(Message, tag="error"):
@@ -219,6 +219,12 @@ def decode(line: bytes, sender: Side) -> Message:
         raise ProtocolError(f"not a JSON line ({exc}): {line[:80]!r}") from None
 
 
+def printable(text: str) -> str:
+    """``text`` with what a terminal would act on (control characters) escaped: the peer's
+    words, and the field names it made up, go into this side's one line."""
+    return "".join(c if c.isprintable() else ascii(c)[1:-1] for c in text)
+
+
 def _refusal(line: bytes, sender: Side, exc: msgspec.ValidationError) -> str:
     """Why a line that parses is refused, in the protocol's terms."""
     try:
@@ -231,7 +237,7 @@ def _refusal(line: bytes, sender: Side, exc: msgspec.ValidationError) -> str:
     if env.type not in sender.kinds:
         return (f"unknown message type {one_line(repr(env.type), 40)}: a {sender.name} sends "
                 f"{', '.join(sender.kinds)}")
-    return f"{env.type} message: {one_line(exc, 200)}"
+    return f"{env.type} message: {printable(one_line(exc, 200))}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -259,8 +265,9 @@ class DriveLimits:
                 "effort_limit": self.effort.tolist(), "stiffness_limit": self.stiffness.tolist(),
                 "damping_limit": self.damping.tolist()}
 
-    def _within(self, what: str, value: list[float] | None, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        if value is None:
+    def _within(self, what: str, value: list[float] | msgspec.UnsetType, lo: np.ndarray, hi: np.ndarray
+                ) -> np.ndarray:
+        if value is msgspec.UNSET:
             return np.zeros(len(self.names))
         v = np.array(value)
         if v.shape != hi.shape:
@@ -329,7 +336,7 @@ class Link(ABC):
         del self._buffer[: end + 1]
         msg = decode(line, sender)
         if isinstance(msg, Error):
-            raise PeerError(one_line(msg.message, MAX_TEXT))
+            raise PeerError(printable(one_line(msg.message, MAX_TEXT)))
         return msg
 
     def say_goodbye(self, last: type[Bye | Error], text: str) -> None:
