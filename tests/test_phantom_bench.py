@@ -487,6 +487,28 @@ def test_a_mujoco_warning_ends_the_session_and_reaches_neither_stdout_nor_a_log_
     assert capfd.readouterr().out == "" and list(tmp_path.iterdir()) == []
 
 
+class NaNSprings(ConstantSprings):
+    def impedance(self, q, qdot, t):
+        return np.full(8, math.nan), self.b, np.zeros(8)
+
+
+def test_a_controller_that_computes_a_nan_sends_nothing_of_it_and_the_bench_is_told(tmp_path):
+    """A NaN K (msgspec would write it as null) never leaves the controller: its own
+    message fails the schema it is read back through, the bench is told and stops at zero
+    torque, and the controller's failure is a RuntimeError (`cervixmj hil`: exit 1)."""
+    ours, theirs = socket.socketpair()
+    ended: dict = {}
+    server = threading.Thread(target=lambda: ended.update(zip(("reason", "code", "summary"), bench.run_bench(
+        protocol.SocketLink(ours), _fast(), timeout_s=5.0, out=tmp_path))))
+    server.start()
+    with protocol.SocketLink(theirs) as link, pytest.raises(protocol.InvalidMessage, match=r"\$\.k\[0\]"):
+        protocol.drive(link, NaNSprings(_fast(), 0.05, math.inf))
+    server.join(30.0)
+    assert ended["code"] == 1 and ended["reason"].startswith(
+        "the controller reported an error: controller failed: InvalidMessage: this side's command message")
+    assert read_csv(tmp_path / "trajectory.csv")["torque_R1_0_N_m"].tolist() == [0.0, 0.0]
+
+
 class _FakeBench:
     """A bench that sends the raw lines it is given, over a socket pair, in a thread: its
     hello, then each state, reading the controller's answer to each (to the hello alone
@@ -579,6 +601,40 @@ def test_the_controller_refuses_a_bad_hello_or_state_and_tells_the_bench(case):
     assert code == 1 and reason.startswith("protocol error: ") and why in reason, reason
     assert fake.error is not None and fake.error.startswith("controller refused a message: ")
     assert why in fake.error and len(fake.commands) == max(len(states) - 1, 0)  # the good ones answered
+
+
+def _bench_on_tcp(server: socket.socket, lines: bytes, told: list[str]) -> None:
+    """A bench on TCP that sends ``lines`` and keeps the error its controller reports."""
+    with server:
+        link = protocol.accept(server, 60.0)
+    with link:
+        link.receive(60.0, protocol.CONTROLLER)
+        link._write(lines)
+        try:
+            link.receive(60.0, protocol.CONTROLLER)
+        except protocol.PeerError as exc:
+            told.append(str(exc))
+
+
+@pytest.mark.parametrize("case", ["rate a string", "q 1e300"])
+def test_hil_refuses_a_bad_bench_in_one_line_exit_1(case, capsys):
+    """`cervixmj hil` against a bench whose hello has a string control_rate_hz (before: an
+    internal error) or whose state is absurd (before: answered): one line, exit 1 (the
+    bench misbehaved, the command line was right), and the bench is told."""
+    hello, states, why = BAD_BENCH[case]
+    server, told = protocol.listen(0), []
+    thread = threading.Thread(target=_bench_on_tcp, args=(server, hello + b"".join(states), told))
+    thread.start()
+    sigterm = signal.getsignal(signal.SIGTERM)  # hil makes SIGTERM a Ctrl-C: not in pytest's process
+    try:
+        code = main(["hil", "--tcp", str(server.getsockname()[1]), "--duration-s", str(D_S)])
+    finally:
+        signal.signal(signal.SIGTERM, sigterm)
+    thread.join(30.0)
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1 and "internal error" not in err, err
+    assert err.startswith("cervixmj: run failed: hil: protocol error: ") and why in err
+    assert told and why in told[0]
 
 
 def _cmd(**changes) -> bytes:

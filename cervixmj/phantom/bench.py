@@ -115,7 +115,6 @@ class Hardware:
         link_m = float(np.linalg.norm(m.site("arm_tip_0").pos))  # the arm's length l
         #: what the drives act on and measure: a command outside it is refused
         self.limits = drive_limits(m, self.motors, MOTORS, self.period_s, link_m)
-        self.limit = self.limits.effort  # the torque limit at the joint
         self.resolution = 2.0 * math.pi / (encoder_counts_per_rev * self.gear)  # rad or m per count
         self.counts_per_rev = encoder_counts_per_rev
         # The load's programme, every cycle of the run at once: a quarter of the traction per os.
@@ -151,8 +150,9 @@ class Hardware:
         next cycle (one cycle of delay), clipped to the motors' torque limit."""
         tau_ff, k, b, q_ref = self.command
         tau = tau_ff - k * (q - q_ref) - b * qdot
-        self.saturated_cycles += np.abs(tau) > self.limit
-        self.tau = np.minimum(np.maximum(tau, -self.limit), self.limit)
+        limit = self.limits.effort  # the motors' torque limit at the joint
+        self.saturated_cycles += np.abs(tau) > limit
+        self.tau = np.minimum(np.maximum(tau, -limit), limit)
 
     def release(self) -> None:
         """Zero torque from now on (the bench stops driving)."""
@@ -286,7 +286,7 @@ class _BenchSession:
         except ProtocolError as exc:
             link.say_goodbye(Error, f"bench refused a message: {exc}")
             raise Stopped(f"protocol error: {exc}", 1) from None
-        except InvalidMessage as exc:  # a state of this bench's own that is not one: say so, stop
+        except InvalidMessage as exc:  # this bench's own state breaks the schema: say so, stop
             link.say_goodbye(Error, f"bench failed: {exc}")
             raise Stopped(f"bench failed: {exc}", 1) from None
 
@@ -302,10 +302,7 @@ class _BenchSession:
             self.sent_s = time.perf_counter()
             link.send(protocol.message(State, seq=n, t_s=hw.t_s, q=q.tolist(), qdot=qdot.tolist()))
         hw.advance()  # while the controller answers
-        if self.warnings:  # MuJoCo reset or refused the state: what follows would not be physics
-            why = f"the bench's physics failed at t = {hw.t_s:.3f} s: {one_line(self.warnings[0], 200)}"
-            link.say_goodbye(Error, f"bench: {why}")
-            raise Stopped(why, 1)
+        self._check_physics()
         if n % every == every - 1:
             hw.take(self._command(n - every + 1))
             self.latency_s.append(time.perf_counter() - self.sent_s)
@@ -316,6 +313,14 @@ class _BenchSession:
             why = "full_dilation" if opening >= self.stop_m else "max_time"
             link.say_goodbye(Bye, f"induction ended: {why} at t = {hw.t_s:.3f} s")
             raise Stopped(f"induction ended: {why} at t = {hw.t_s:.3f} s", 0)
+
+    def _check_physics(self) -> None:
+        """Stopped (exit 1, the controller told) once MuJoCo has warned: it has reset or
+        refused a state gone bad, and what follows would not be the bench's physics."""
+        if self.warnings:
+            why = f"the bench's physics failed at t = {self.hw.t_s:.3f} s: {one_line(self.warnings[0], 200)}"
+            self.link.say_goodbye(Error, f"bench: {why}")
+            raise Stopped(why, 1)
 
     def _command(self, seq: int) -> tuple[np.ndarray, ...]:
         """The controller's answer to state ``seq`` within the drives' limits: nothing else

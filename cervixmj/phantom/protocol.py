@@ -38,7 +38,7 @@ from cervixmj.parameter import one_line
 
 VERSION = 1
 TIMEOUT_S = 2.0  # silence after which a side stops (the bench at zero torque) and says why
-MAX_LINE_BYTES = 1 << 16  # a state of 8 motors is about 400 bytes, the bench's hello 2 kB
+MAX_LINE_BYTES = 1 << 16  # a state of 8 motors is about 400 bytes, the bench's hello 1.6 kB
 MAX_DEPTH = 8  # the deepest message nests 3 levels (the hello, its motors, a motor)
 MAX_MOTORS = 64
 MAX_TEXT = 1000  # characters of an error's message or a bye's reason
@@ -230,7 +230,7 @@ def _refusal(line: bytes, sender: Side, exc: msgspec.ValidationError) -> str:
     try:
         env = msgspec.json.decode(line, type=_Envelope)
     except msgspec.ValidationError:
-        return f"a message must be a JSON object ({exc})"
+        return f"a message must be a JSON object of the protocol ({printable(one_line(exc, 200))})"
     if type(env.v) is not int or env.v != VERSION:
         return (f"protocol version {one_line(repr(env.v), 40)}: this side speaks version {VERSION} "
                 "(the integer)")
