@@ -110,7 +110,7 @@ EMPTY_PREFIX_WARNING = "Attaching a spec with an empty prefix"
 FREE_FLEX_WARNING = "flex .* is not rigid and has no equality constraints or passive forces"
 
 
-def attach_fragment(spec: mujoco.MjSpec, path: Path) -> None:
+def attach_fragment(spec: mujoco.MjSpec, path: Path | None, text: str | None = None) -> None:
     """Attach a device's MJCF fragment at the world origin, keeping its names unprefixed.
 
     MuJoCo warns that an empty prefix "may prevent the model from being saved correctly"
@@ -120,7 +120,7 @@ def attach_fragment(spec: mujoco.MjSpec, path: Path) -> None:
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(lambda message: None)
     try:
-        child = mujoco.MjSpec.from_file(str(path))
+        child = mujoco.MjSpec.from_file(str(path)) if text is None else mujoco.MjSpec.from_string(text)
         child.option.timestep = spec.option.timestep  # the fragment's own is for loading alone
         spec.attach(child, frame=spec.worldbody.add_frame(), prefix="")
     finally:

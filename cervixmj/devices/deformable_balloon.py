@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
+from cervixmj.devices import balloon_rings
 from cervixmj.devices.base import Binding
 from cervixmj.devices.rigid_balloon import (
     COLOR,
@@ -275,7 +276,8 @@ TEMPLATE = """\
 
 
 class _Shape:
-    """The mesh and nodes of one compiled balloon, to measure its volume and size from qpos."""
+    """The mesh and nodes of one compiled balloon, to measure its volume and size from qpos:
+    a grid of 2 x 2 x (S + 1) nodes (S = 1: the spheroid's 8 corners), MuJoCo's order."""
 
     def __init__(self, model: mujoco.MjModel):
         f = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, "balloon")
@@ -283,27 +285,38 @@ class _Shape:
         e0, ne = int(model.flex_elemdataadr[f]), int(model.flex_elemnum[f])
         self.elem = model.flex_elem[e0:e0 + 4 * ne].reshape(ne, 4)
         self.radius = float(model.flex_radius[f])
-        nodes = [model.body("corner_" + n[5:]).id for n in NODES]
-        base = model.body_pos[nodes]  # node positions in the balloon's frame at qpos0
-        # The vertices' trilinear coordinates in the nodes' box, in [0, 1]^3 (MuJoCo's own).
-        t = model.flex_vert0[v0:v0 + nv]
-        w = np.ones((nv, 8))
-        for c, (i, j, k) in enumerate(CORNERS):
-            for axis, bit in enumerate((i, j, k)):
-                w[:, c] *= t[:, axis] if bit else 1.0 - t[:, axis]
+        names = [model.body(int(b)).name for b in
+                 model.flex_nodebodyid[model.flex_nodeadr[f]:model.flex_nodeadr[f] + model.flex_nodenum[f]]]
+        self.segments = len(names) // 4 - 1
+        corners = [model.body("corner_" + n[5:]).id for n in names]
+        base = model.body_pos[corners]  # node positions in the balloon's frame at qpos0
+        # The vertices' coordinates in the nodes' grid, in [0, 1]^3, and their hat-function
+        # weights on the grid's 2 x 2 x (S + 1) nodes (x slowest, z fastest, as MuJoCo's).
+        t = model.flex_vert0[v0:v0 + nv] * np.array([1.0, 1.0, self.segments])
+        grid = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in range(self.segments + 1)]
+        w = np.ones((nv, len(grid)))
+        for c, node in enumerate(grid):
+            for axis, n in enumerate(node):
+                w[:, c] *= np.clip(1.0 - np.abs(t[:, axis] - n), 0.0, 1.0)
         self.weights = w
         self.base = base
-        self.axes_r = np.array([[sign(i), sign(j), 0.0] for i, j, _ in CORNERS]) / math.sqrt(2.0)
-        self.axes_z = np.array([[0.0, 0.0, sign(k)] for _, _, k in CORNERS])
-        self.adr_r = np.array([model.jnt_qposadr[model.joint(n + "_r").id] for n in NODES])
-        self.adr_z = np.array([model.jnt_qposadr[model.joint(n + "_z").id] for n in NODES])
+        self.axes_r = np.array([[sign(i), sign(j), 0.0] for i, j, _ in grid]) / math.sqrt(2.0)
+        if self.segments == 1:
+            self.axes_z = np.array([[0.0, 0.0, sign(k)] for _, _, k in grid])
+        else:  # (rings: every axial slide along +z)
+            self.axes_z = np.tile([0.0, 0.0, 1.0], (len(grid), 1))
+        self.adr_r = np.array([model.jnt_qposadr[model.joint(n + "_r").id] for n in names])
+        self.adr_z = np.array([model.jnt_qposadr[model.joint(n + "_z").id] for n in names])
         self.volume0 = self.volume(np.zeros((1, model.nq)))[0]
+
+    def nodes(self, qpos: np.ndarray) -> np.ndarray:
+        """Node positions in the balloon's frame (rows x nodes x 3)."""
+        return (self.base[None] + qpos[:, self.adr_r, None] * self.axes_r[None]
+                + qpos[:, self.adr_z, None] * self.axes_z[None])
 
     def vertices(self, qpos: np.ndarray) -> np.ndarray:
         """Vertex positions in the balloon's frame (rows x vertices x 3)."""
-        nodes = (self.base[None] + qpos[:, self.adr_r, None] * self.axes_r[None]
-                 + qpos[:, self.adr_z, None] * self.axes_z[None])
-        return np.einsum("vc,ncd->nvd", self.weights, nodes)
+        return np.einsum("vc,ncd->nvd", self.weights, self.nodes(qpos))
 
     def volume(self, qpos: np.ndarray, vert: np.ndarray | None = None) -> np.ndarray:
         v = self.vertices(qpos) if vert is None else vert
@@ -400,6 +413,9 @@ class DeformableBalloon(RigidBalloon):
               "default: fitted with the ripening tissue to Delaney 2010's 3 and 4 cm after "
               "expulsion of 30 and 60 mL under 0.5 kg; docs/calibration.md)",
               Bounds(0.0, 1e5, lo_open=True), OWNER),
+        param("balloon_segments", 1, "", "deformable balloon: axial rings, each with its own width "
+              "and the water shared between them (1: one spheroid; cervixmj/devices/balloon_rings.py)",
+              Bounds(1, 12), OWNER),
     )
 
     def check(self, p: Params) -> None:
@@ -411,6 +427,9 @@ class DeformableBalloon(RigidBalloon):
                                  "is a spheroid of balloon_fill_ml (sphere or ellipsoid); a shape from a "
                                  "file is the rigid balloon's")
         super().check(p)
+        if p.balloon_segments != int(p.balloon_segments):
+            raise ParameterError(f"parameter balloon_segments = {p.balloon_segments:g}: must be a whole "
+                                 "number of rings in [1, 12]")
         if p.balloon_friction > 0.0:
             raise ParameterError(f"parameter balloon_friction = {p.balloon_friction:g}: the deformable "
                                  "balloon takes 0 only (with friction its runs chatter on the closed os)")
@@ -418,12 +437,19 @@ class DeformableBalloon(RigidBalloon):
     def structure(self, p: Params) -> tuple:
         """The binding measures volume and size on the mesh of the batch's first model, so
         balloons of other sizes or shapes must not share a batch."""
-        return (p.balloon_fill_ml, p.balloon_shape, p.balloon_aspect)
+        return (p.balloon_fill_ml, p.balloon_shape, p.balloon_aspect, p.balloon_segments)
 
     def attach(self, spec: mujoco.MjSpec, p: Params, variant: Variant) -> None:
-        attach_fragment(spec, FRAGMENT_XML)
         radial, axial = semi_axes_m(p)
         a0, c0 = radial - SKIN_M, axial - SKIN_M  # the cage's half-width and half-length
+        if p.balloon_segments > 1:
+            attach_fragment(spec, None, balloon_rings.fragment_xml(
+                int(p.balloon_segments), a0, c0, SKIN_M, mass_kg(p), NODE_SHARE,
+                p.balloon_membrane_stiffness_N_per_m, NODE_DAMPING, axial + GAP_M))
+            add_arm_sensors(spec, variant)
+            add_traction(spec, p)
+            return
+        attach_fragment(spec, FRAGMENT_XML)
         r0 = R30_M - SKIN_M  # the XML's
         flex = next(f for f in spec.flexes if f.name == "balloon")
         vert = np.array(flex.vert).reshape(-1, 3) * np.array([a0 / r0, a0 / r0, c0 / r0])
