@@ -15,6 +15,15 @@ equalities join two quantities, so the water is a tendon equality between the st
 the volume's first-order change, the "girth" T = sum g_k (s_k - 1), with g the volume's
 gradient: s_c = (1 + T / 2)^-2 holds the volume exactly when every ring scales alike and to
 second order in their differences; the binding measures the error from the mesh itself.
+
+Expulsion: a spheroid is out once its centre, its widest section, passes the outer end of
+the canal. A balloon in rings is not: its waist passes the os first, and the water moves into
+the bulb above it, still in the canal and wider than the lumen. It is expelled once its
+centre has passed the outer end of the canal and no section above the os (the arms' tips)
+is wider than its section there
+(:func:`section_at`), so that what is left in the canal narrows upwards and follows
+freely. With the spheroid's criterion alone, an 80 mL balloon in 5 rings was released
+(contacts off) with a 4.44 cm bulb above a 4.22 cm os, and sprang back through the rims.
 """
 
 from __future__ import annotations
@@ -59,6 +68,32 @@ def unit_sphere_mesh() -> tuple[np.ndarray, np.ndarray]:
     elem = np.array([(0, a + 1, b + 1, c + 1) for a, b, c in triangles])
     volume = tetra_volume(vert[None], elem)[0]
     return vert * (4.0 / 3.0 * math.pi / volume) ** (1.0 / 3.0), elem
+
+
+def latitude_rows() -> list[np.ndarray]:
+    """The flex's vertex indices (the centre at 0) of each latitude, the poles as rows of
+    one, from the south pole up (the order of :func:`unit_sphere_mesh`)."""
+    rings = [np.arange(2 + i * LONGITUDES, 2 + (i + 1) * LONGITUDES) for i in range(LATITUDES)]
+    return [np.array([1]), *rings, np.array([2 + LATITUDES * LONGITUDES])]
+
+
+def section_at(z_m: np.ndarray, diameter_m: np.ndarray, level_m: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of the latitudes' heights and diameters (rows x latitudes, from the south pole
+    up) and a level per row: the balloon's diameter at that level, and how much wider its
+    widest section above the level is (<= 0: what is above narrows upwards; -inf once the
+    balloon is all below)."""
+    above = z_m > level_m[:, None]
+    rows = np.arange(z_m.shape[0])
+    first = np.argmax(above, axis=1)  # the lowest latitude above the level
+    lo = np.maximum(first - 1, 0)
+    z0, z1 = z_m[rows, lo], z_m[rows, first]
+    d0, d1 = diameter_m[rows, lo], diameter_m[rows, first]
+    u = np.clip((level_m - z0) / np.where(z1 > z0, z1 - z0, 1.0), 0.0, 1.0)
+    inside = above.any(axis=1) & (first > 0)  # the level cuts the balloon
+    at_level = np.where(inside, d0 + u * (d1 - d0), 0.0)
+    widest = np.max(np.where(above, diameter_m, -np.inf), axis=1)
+    return at_level, np.where(above.any(axis=1), widest - at_level, -np.inf)
 
 
 def tetra_volume(vert: np.ndarray, elem: np.ndarray) -> np.ndarray:
@@ -142,6 +177,7 @@ def fragment_xml(segments: int, a0: float, c0: float, skin: float, mass_kg: floa
     vtext = "\n".join("        " + " ".join(f"{x:.7g}" for x in v) for v in vert)
     etext = "\n".join("        " + " ".join(" ".join(str(i) for i in e) for e in elem[r:r + 8])
                       for r in range(0, len(elem), 8))
+    inertia = 0.4 * mass_kg * (1 - node_share) * a0**2
     return f"""<mujoco model="deformable_balloon_rings">
   <compiler autolimits="true"/>
   <option integrator="discrete" solver="Newton" cone="elliptic"><flag refsafe="disable"/></option>
@@ -153,13 +189,14 @@ def fragment_xml(segments: int, a0: float, c0: float, skin: float, mass_kg: floa
     <body name="balloon" pos="0 0 {z0:.7g}">
       <joint name="balloon" type="free" armature="0" damping="100"/>
       <inertial pos="0 0 0" mass="{mass_kg * (1 - node_share):.7g}"
-                diaginertia="{0.4 * mass_kg * (1 - node_share) * a0**2:.4g} {0.4 * mass_kg * (1 - node_share) * a0**2:.4g} {0.4 * mass_kg * (1 - node_share) * a0**2:.4g}"/>
+                diaginertia="{inertia:.4g} {inertia:.4g} {inertia:.4g}"/>
       <site name="balloon_center" pos="0 0 0" size="0.001"/>
 {chr(10).join(bodies)}
     </body>
   </worldbody>
   <deformable>
-    <flex name="balloon" dim="3" dof="trilinear" cellcount="1 1 {segments}" radius="{skin:g}" material="balloon"
+    <flex name="balloon" dim="3" dof="trilinear" cellcount="1 1 {segments}" radius="{skin:g}"
+          material="balloon"
           node="{' '.join(node_names(segments))}"
           body="{' '.join(['balloon'] * len(vert))}"
           vertex="

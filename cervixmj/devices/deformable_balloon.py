@@ -56,6 +56,7 @@ from cervixmj.devices.rigid_balloon import (
 )
 from cervixmj.model import MODELS_DIR, attach_fragment
 from cervixmj.parameter import Bounds, ParameterError, param
+from cervixmj.trajectory import crossing_time
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -398,6 +399,75 @@ class _DeformableBinding(BalloonBinding):
         }
 
 
+class _RingsBinding(_DeformableBinding):
+    """The deformable balloon's binding for a balloon in rings (balloon_rings), with its
+    section at the os and how much wider it is above the os (state columns ``w + 3``,
+    ``w + 4``, in m): its expulsion waits for the bulb above the os, and the passage check
+    compares the lumen with the section that passed last."""
+
+    def __init__(self, model: mujoco.MjModel, variant: Variant):
+        super().__init__(model, variant)
+        self.state_names = (*self.state_names, "width_at_os_m", "excess_above_os_m")
+        self.latitudes = balloon_rings.latitude_rows()
+        self.os_depth = np.array([model.jnt_qposadr[model.joint("P2" + s).id] for s in variant.arm_suffixes])
+        rims = [model.geom("rim" + s).id for s in variant.arm_suffixes]
+        self.link_m = -model.geom_pos[rims, 0]  # the rim lies along the link's tip
+        self.rim_m = model.geom_size[rims, 0]
+
+    def os_height_m(self, qpos: np.ndarray) -> np.ndarray:
+        """The mean height of the rims' axes (the os's narrowest ring): each lies its radius
+        outside the link's tip (z = -P2), perpendicular to the link, tilted by
+        asin(P2 / l) from the horizontal."""
+        depth = qpos[:, self.os_depth]
+        tilt = np.sqrt(np.clip(1.0 - (depth / self.link_m) ** 2, 0.0, 1.0))  # cos of the tilt
+        return -(depth + self.rim_m * tilt).mean(axis=1)
+
+    def state(self, qpos: np.ndarray, sensordata: np.ndarray) -> np.ndarray:
+        """The deformable balloon's state, then its section at the os's height and the excess
+        above it, from its latitudes in the world frame."""
+        vert = self.shape.vertices(qpos)
+        w, x, y, z = (qpos[:, self.qpos + i, None] for i in (3, 4, 5, 6))
+        up = qpos[:, self.qpos + 2, None] + (2.0 * (x * z - w * y) * vert[..., 0] + 2.0 * (y * z + w * x)
+                                             * vert[..., 1] + (1.0 - 2.0 * (x * x + y * y)) * vert[..., 2])
+        radial = np.hypot(vert[..., 0], vert[..., 1])
+        heights = np.stack([up[:, rows].mean(axis=1) for rows in self.latitudes], axis=1)
+        diameters = np.stack([2.0 * radial[:, rows].mean(axis=1) for rows in self.latitudes], axis=1)
+        at_os, excess = balloon_rings.section_at(heights, diameters + 2.0 * self.shape.radius,
+                                                 self.os_height_m(qpos))
+        return np.concatenate([super().state(qpos, sensordata), at_os[:, None], excess[:, None]], axis=1)
+
+    def check(self, state: np.ndarray, t_s: float, p: Params) -> str | Exception | None:
+        event = super().check(state, t_s, p)
+        return None if event == "expelled" and state[self.w + 4] > 0.0 else event
+
+    def columns(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        return {**super().columns(state), "balloon_width_at_os_cm": 100 * state[:, self.w + 3],
+                "balloon_excess_above_os_cm": 100 * state[:, self.w + 4]}
+
+    def event_time(self, t_s: np.ndarray, state: np.ndarray, p: Params) -> float:
+        """When the later of the two, the centre and the bulb, passed."""
+        margin = np.maximum(state[:, 2] + p.cervix_length_cm / 100.0, state[:, self.w + 4])
+        return crossing_time(t_s, -margin, 0.0)
+
+    def verify(self, p: Params, columns: dict[str, np.ndarray], summary: dict[str, Any]
+               ) -> RuntimeError | None:
+        """As the spheroid's, with the section that passed the os last: at expulsion the
+        widest of what is left above it (or, where all of it is below, its narrowest width:
+        it passed whole within a substep)."""
+        return sank_into_wall(p, summary) or passed_through_wall(
+            p, columns, summary, summary["balloon_width_at_passage_cm"] or 0.0, 0.02,
+            "narrower than its section in it ({:.2f} cm)", "use a smaller timestep")
+
+    def summary(self, state: np.ndarray, held: slice, columns: dict[str, np.ndarray],
+                end_reason: str, end_s: float, p: Params) -> dict[str, Any]:
+        out = super().summary(state, held, columns, end_reason, end_s, p)
+        if end_reason == "expelled":
+            last = state[-1]
+            out["balloon_width_at_passage_cm"] = float(100 * (last[self.w + 3] if last[self.w + 3] > 0.0
+                                                              else state[:, self.w].min()))
+        return out
+
+
 class DeformableBalloon(RigidBalloon):
     """The rigid balloon's checks (fit), drawing (the catheter) and end event; its own body."""
 
@@ -468,7 +538,9 @@ class DeformableBalloon(RigidBalloon):
         add_traction(spec, p)
 
     def bind(self, model: mujoco.MjModel, variant: Variant) -> Binding:
-        return _DeformableBinding(model, variant)
+        f = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, "balloon")
+        rings = model.flex_nodenum[f] > len(NODES)
+        return (_RingsBinding if rings else _DeformableBinding)(model, variant)
 
     def record(self, rec: Any, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         import rerun as rr
