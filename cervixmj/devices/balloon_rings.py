@@ -112,7 +112,7 @@ def level_weights(z_unit: np.ndarray, segments: int) -> np.ndarray:
 
 def girth_weights(vert_unit: np.ndarray, elem: np.ndarray, segments: int) -> np.ndarray:
     """g: the relative volume's gradient in the level scales at rest (sums to 2)."""
-    w = level_weights(vert_unit[:, 2], segments)
+    w = level_weights(vert_unit[:, 2] / np.abs(vert_unit[:, 2]).max(), segments)
     v0 = tetra_volume(vert_unit[None], elem)[0]
     g = np.zeros(segments + 1)
     h = 1e-6
@@ -144,9 +144,15 @@ def node_names(segments: int) -> list[str]:
 def fragment_xml(segments: int, a0: float, c0: float, skin: float, mass_kg: float, node_share: float,
                  stiffness: float, damping: float, z0: float) -> str:
     """The ringed balloon of half-width a0 and half-length c0 (the vertices', the skin outside
-    them) as an MJCF fragment for cervix_full.xml, like models/deformable_balloon.xml."""
+    them) as an MJCF fragment for cervix_full.xml, like models/deformable_balloon.xml.
+
+    The nodes lie on the vertices' bounding box, which the mesh holding the sphere's volume
+    makes 0.8 % larger than a0 and c0: MuJoCo clamps a vertex outside the nodes' box onto
+    it (the poles and the equator's 4 outermost vertices sat 0.44 mm inside the mesh)."""
     vert_unit, elem = unit_sphere_mesh()
     g = girth_weights(vert_unit, elem, segments)
+    box = np.abs(vert_unit).max(axis=0)
+    half_width, half_length = a0 * box[0], c0 * box[2]  # the nodes'
     n_nodes = 4 * (segments + 1)
     node_mass = mass_kg * node_share / n_nodes
     sq2 = math.sqrt(2.0)
@@ -154,10 +160,11 @@ def fragment_xml(segments: int, a0: float, c0: float, skin: float, mass_kg: floa
     for name in node_names(segments):
         i, j, k = int(name[5]), int(name[6]), int(name[8:])
         sx, sy = (1.0 if i else -1.0), (1.0 if j else -1.0)
-        z = c0 * (2.0 * k / segments - 1.0)
+        z = half_length * (2.0 * k / segments - 1.0)
         k_node = 2.0 * stiffness * (g[k] / 2.0) / 4.0  # the membrane, shared by the level's girth
+        x, y = sx * half_width, sy * half_width
         bodies.append(
-            f'      <body name="corner_{name[5:]}" pos="{sx * a0:.7g} {sy * a0:.7g} {z:.7g}">\n'
+            f'      <body name="corner_{name[5:]}" pos="{x:.7g} {y:.7g} {z:.7g}">\n'
             f'        <inertial pos="0 0 0" mass="{node_mass:.7g}" diaginertia="1e-9 1e-9 1e-9"/>\n'
             f'        <joint name="{name}_r" type="slide" axis="{sx:g} {sy:g} 0" damping="{damping:g}" '
             f'armature="0" stiffness="{k_node:.7g}" springref="0"/>\n'
@@ -171,7 +178,7 @@ def fragment_xml(segments: int, a0: float, c0: float, skin: float, mass_kg: floa
         elif k != segments:  # each level's axial slide follows the top's, in proportion to its height
             length_eq.append(f'    <joint class="shape" joint1="{name}_z" joint2="node_00_{segments}_z" '
                              f'polycoef="0 {2.0 * k / segments - 1.0:.9g} 0 0 0"/>')
-    girth = "\n".join(f'      <joint joint="node_00_{k}_r" coef="{g[k] / (sq2 * a0):.9g}"/>'
+    girth = "\n".join(f'      <joint joint="node_00_{k}_r" coef="{g[k] / (sq2 * half_width):.9g}"/>'
                       for k in range(segments + 1))
     vert = vert_unit * np.array([a0, a0, c0])
     vtext = "\n".join("        " + " ".join(f"{x:.7g}" for x in v) for v in vert)
@@ -208,7 +215,7 @@ def fragment_xml(segments: int, a0: float, c0: float, skin: float, mass_kg: floa
     </flex>
   </deformable>
   <tendon>
-    <fixed name="balloon_stretch"><joint joint="node_00_{segments}_z" coef="{1.0 / c0:.9g}"/></fixed>
+    <fixed name="balloon_stretch"><joint joint="node_00_{segments}_z" coef="{1.0 / half_length:.9g}"/></fixed>
     <fixed name="balloon_girth">
 {girth}
     </fixed>

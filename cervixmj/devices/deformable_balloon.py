@@ -291,14 +291,19 @@ class _Shape:
         self.segments = len(names) // 4 - 1
         corners = [model.body("corner_" + n[5:]).id for n in names]
         base = model.body_pos[corners]  # node positions in the balloon's frame at qpos0
-        # The vertices' coordinates in the nodes' grid, in [0, 1]^3, and their hat-function
-        # weights on the grid's 2 x 2 x (S + 1) nodes (x slowest, z fastest, as MuJoCo's).
-        t = model.flex_vert0[v0:v0 + nv] * np.array([1.0, 1.0, self.segments])
+        # The vertices' coordinates in the nodes' grid, in [0, 1]^3, and their weights on the
+        # grid's 2 x 2 x (S + 1) nodes (x slowest, z fastest, as MuJoCo's): in its cell, 1 - u
+        # on the node below and u on the one above (S = 1: the 8 corners' trilinear weights).
+        cells = np.array([1, 1, self.segments])
+        x = model.flex_vert0[v0:v0 + nv] * cells
+        below = np.clip(np.floor(x), 0, cells - 1)  # (beyond the grid: its end cells, extended)
+        u = x - below
         grid = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in range(self.segments + 1)]
         w = np.ones((nv, len(grid)))
         for c, node in enumerate(grid):
             for axis, n in enumerate(node):
-                w[:, c] *= np.clip(1.0 - np.abs(t[:, axis] - n), 0.0, 1.0)
+                w[:, c] *= np.where(below[:, axis] == n, 1.0 - u[:, axis],
+                                    np.where(below[:, axis] == n - 1, u[:, axis], 0.0))
         self.weights = w
         self.base = base
         self.axes_r = np.array([[sign(i), sign(j), 0.0] for i, j, _ in grid]) / math.sqrt(2.0)
