@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
+from cervixmj.devices import balloon_rings
 from cervixmj.devices.base import Binding
 from cervixmj.devices.rigid_balloon import (
     COLOR,
@@ -55,6 +56,7 @@ from cervixmj.devices.rigid_balloon import (
 )
 from cervixmj.model import MODELS_DIR, attach_fragment
 from cervixmj.parameter import Bounds, ParameterError, param
+from cervixmj.trajectory import crossing_time
 
 if TYPE_CHECKING:
     from cervixmj.params import Params
@@ -275,7 +277,8 @@ TEMPLATE = """\
 
 
 class _Shape:
-    """The mesh and nodes of one compiled balloon, to measure its volume and size from qpos."""
+    """The mesh and nodes of one compiled balloon, to measure its volume and size from qpos:
+    a grid of 2 x 2 x (S + 1) nodes (S = 1: the spheroid's 8 corners), MuJoCo's order."""
 
     def __init__(self, model: mujoco.MjModel):
         f = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, "balloon")
@@ -283,27 +286,43 @@ class _Shape:
         e0, ne = int(model.flex_elemdataadr[f]), int(model.flex_elemnum[f])
         self.elem = model.flex_elem[e0:e0 + 4 * ne].reshape(ne, 4)
         self.radius = float(model.flex_radius[f])
-        nodes = [model.body("corner_" + n[5:]).id for n in NODES]
-        base = model.body_pos[nodes]  # node positions in the balloon's frame at qpos0
-        # The vertices' trilinear coordinates in the nodes' box, in [0, 1]^3 (MuJoCo's own).
-        t = model.flex_vert0[v0:v0 + nv]
-        w = np.ones((nv, 8))
-        for c, (i, j, k) in enumerate(CORNERS):
-            for axis, bit in enumerate((i, j, k)):
-                w[:, c] *= t[:, axis] if bit else 1.0 - t[:, axis]
+        names = [model.body(int(b)).name for b in
+                 model.flex_nodebodyid[model.flex_nodeadr[f]:model.flex_nodeadr[f] + model.flex_nodenum[f]]]
+        self.segments = len(names) // 4 - 1
+        corners = [model.body("corner_" + n[5:]).id for n in names]
+        base = model.body_pos[corners]  # node positions in the balloon's frame at qpos0
+        # The vertices' coordinates in the nodes' grid, in [0, 1]^3, and their weights on the
+        # grid's 2 x 2 x (S + 1) nodes (x slowest, z fastest, as MuJoCo's): in its cell, 1 - u
+        # on the node below and u on the one above (S = 1: the 8 corners' trilinear weights).
+        cells = np.array([1, 1, self.segments])
+        x = model.flex_vert0[v0:v0 + nv] * cells
+        below = np.clip(np.floor(x), 0, cells - 1)  # (beyond the grid: its end cells, extended)
+        u = x - below
+        grid = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in range(self.segments + 1)]
+        w = np.ones((nv, len(grid)))
+        for c, node in enumerate(grid):
+            for axis, n in enumerate(node):
+                w[:, c] *= np.where(below[:, axis] == n, 1.0 - u[:, axis],
+                                    np.where(below[:, axis] == n - 1, u[:, axis], 0.0))
         self.weights = w
         self.base = base
-        self.axes_r = np.array([[sign(i), sign(j), 0.0] for i, j, _ in CORNERS]) / math.sqrt(2.0)
-        self.axes_z = np.array([[0.0, 0.0, sign(k)] for _, _, k in CORNERS])
-        self.adr_r = np.array([model.jnt_qposadr[model.joint(n + "_r").id] for n in NODES])
-        self.adr_z = np.array([model.jnt_qposadr[model.joint(n + "_z").id] for n in NODES])
+        self.axes_r = np.array([[sign(i), sign(j), 0.0] for i, j, _ in grid]) / math.sqrt(2.0)
+        if self.segments == 1:
+            self.axes_z = np.array([[0.0, 0.0, sign(k)] for _, _, k in grid])
+        else:  # (rings: every axial slide along +z)
+            self.axes_z = np.tile([0.0, 0.0, 1.0], (len(grid), 1))
+        self.adr_r = np.array([model.jnt_qposadr[model.joint(n + "_r").id] for n in names])
+        self.adr_z = np.array([model.jnt_qposadr[model.joint(n + "_z").id] for n in names])
         self.volume0 = self.volume(np.zeros((1, model.nq)))[0]
+
+    def nodes(self, qpos: np.ndarray) -> np.ndarray:
+        """Node positions in the balloon's frame (rows x nodes x 3)."""
+        return (self.base[None] + qpos[:, self.adr_r, None] * self.axes_r[None]
+                + qpos[:, self.adr_z, None] * self.axes_z[None])
 
     def vertices(self, qpos: np.ndarray) -> np.ndarray:
         """Vertex positions in the balloon's frame (rows x vertices x 3)."""
-        nodes = (self.base[None] + qpos[:, self.adr_r, None] * self.axes_r[None]
-                 + qpos[:, self.adr_z, None] * self.axes_z[None])
-        return np.einsum("vc,ncd->nvd", self.weights, nodes)
+        return np.einsum("vc,ncd->nvd", self.weights, self.nodes(qpos))
 
     def volume(self, qpos: np.ndarray, vert: np.ndarray | None = None) -> np.ndarray:
         v = self.vertices(qpos) if vert is None else vert
@@ -385,6 +404,75 @@ class _DeformableBinding(BalloonBinding):
         }
 
 
+class _RingsBinding(_DeformableBinding):
+    """The deformable balloon's binding for a balloon in rings (balloon_rings), with its
+    section at the os and how much wider it is above the os (state columns ``w + 3``,
+    ``w + 4``, in m): its expulsion waits for the bulb above the os, and the passage check
+    compares the lumen with the section that passed last."""
+
+    def __init__(self, model: mujoco.MjModel, variant: Variant):
+        super().__init__(model, variant)
+        self.state_names = (*self.state_names, "width_at_os_m", "excess_above_os_m")
+        self.latitudes = balloon_rings.latitude_rows()
+        self.os_depth = np.array([model.jnt_qposadr[model.joint("P2" + s).id] for s in variant.arm_suffixes])
+        rims = [model.geom("rim" + s).id for s in variant.arm_suffixes]
+        self.link_m = -model.geom_pos[rims, 0]  # the rim lies along the link's tip
+        self.rim_m = model.geom_size[rims, 0]
+
+    def os_height_m(self, qpos: np.ndarray) -> np.ndarray:
+        """The mean height of the rims' axes (the os's narrowest ring): each lies its radius
+        outside the link's tip (z = -P2), perpendicular to the link, tilted by
+        asin(P2 / l) from the horizontal."""
+        depth = qpos[:, self.os_depth]
+        tilt = np.sqrt(np.clip(1.0 - (depth / self.link_m) ** 2, 0.0, 1.0))  # cos of the tilt
+        return -(depth + self.rim_m * tilt).mean(axis=1)
+
+    def state(self, qpos: np.ndarray, sensordata: np.ndarray) -> np.ndarray:
+        """The deformable balloon's state, then its section at the os's height and the excess
+        above it, from its latitudes in the world frame."""
+        vert = self.shape.vertices(qpos)
+        w, x, y, z = (qpos[:, self.qpos + i, None] for i in (3, 4, 5, 6))
+        up = qpos[:, self.qpos + 2, None] + (2.0 * (x * z - w * y) * vert[..., 0] + 2.0 * (y * z + w * x)
+                                             * vert[..., 1] + (1.0 - 2.0 * (x * x + y * y)) * vert[..., 2])
+        radial = np.hypot(vert[..., 0], vert[..., 1])
+        heights = np.stack([up[:, rows].mean(axis=1) for rows in self.latitudes], axis=1)
+        diameters = np.stack([2.0 * radial[:, rows].mean(axis=1) for rows in self.latitudes], axis=1)
+        at_os, excess = balloon_rings.section_at(heights, diameters + 2.0 * self.shape.radius,
+                                                 self.os_height_m(qpos))
+        return np.concatenate([super().state(qpos, sensordata), at_os[:, None], excess[:, None]], axis=1)
+
+    def check(self, state: np.ndarray, t_s: float, p: Params) -> str | Exception | None:
+        event = super().check(state, t_s, p)
+        return None if event == "expelled" and state[self.w + 4] > 0.0 else event
+
+    def columns(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        return {**super().columns(state), "balloon_width_at_os_cm": 100 * state[:, self.w + 3],
+                "balloon_excess_above_os_cm": 100 * state[:, self.w + 4]}
+
+    def event_time(self, t_s: np.ndarray, state: np.ndarray, p: Params) -> float:
+        """When the later of the two, the centre and the bulb, passed."""
+        margin = np.maximum(state[:, 2] + p.cervix_length_cm / 100.0, state[:, self.w + 4])
+        return crossing_time(t_s, -margin, 0.0)
+
+    def verify(self, p: Params, columns: dict[str, np.ndarray], summary: dict[str, Any]
+               ) -> RuntimeError | None:
+        """As the spheroid's, with the section that passed the os last: at expulsion the
+        widest of what is left above it (or, where all of it is below, its narrowest width:
+        it passed whole within a substep)."""
+        return sank_into_wall(p, summary) or passed_through_wall(
+            p, columns, summary, summary["balloon_width_at_passage_cm"] or 0.0, 0.02,
+            "narrower than its section in it ({:.2f} cm)", "use a smaller timestep")
+
+    def summary(self, state: np.ndarray, held: slice, columns: dict[str, np.ndarray],
+                end_reason: str, end_s: float, p: Params) -> dict[str, Any]:
+        out = super().summary(state, held, columns, end_reason, end_s, p)
+        if end_reason == "expelled":
+            last = state[-1]
+            out["balloon_width_at_passage_cm"] = float(100 * (last[self.w + 3] if last[self.w + 3] > 0.0
+                                                              else state[:, self.w].min()))
+        return out
+
+
 class DeformableBalloon(RigidBalloon):
     """The rigid balloon's checks (fit), drawing (the catheter) and end event; its own body."""
 
@@ -400,6 +488,9 @@ class DeformableBalloon(RigidBalloon):
               "default: fitted with the ripening tissue to Delaney 2010's 3 and 4 cm after "
               "expulsion of 30 and 60 mL under 0.5 kg; docs/calibration.md)",
               Bounds(0.0, 1e5, lo_open=True), OWNER),
+        param("balloon_segments", 1, "", "deformable balloon: axial rings, each with its own width "
+              "and the water shared between them (1: one spheroid; cervixmj/devices/balloon_rings.py)",
+              Bounds(1, 12), OWNER),
     )
 
     def check(self, p: Params) -> None:
@@ -411,6 +502,9 @@ class DeformableBalloon(RigidBalloon):
                                  "is a spheroid of balloon_fill_ml (sphere or ellipsoid); a shape from a "
                                  "file is the rigid balloon's")
         super().check(p)
+        if p.balloon_segments != int(p.balloon_segments):
+            raise ParameterError(f"parameter balloon_segments = {p.balloon_segments:g}: must be a whole "
+                                 "number of rings in [1, 12]")
         if p.balloon_friction > 0.0:
             raise ParameterError(f"parameter balloon_friction = {p.balloon_friction:g}: the deformable "
                                  "balloon takes 0 only (with friction its runs chatter on the closed os)")
@@ -418,12 +512,19 @@ class DeformableBalloon(RigidBalloon):
     def structure(self, p: Params) -> tuple:
         """The binding measures volume and size on the mesh of the batch's first model, so
         balloons of other sizes or shapes must not share a batch."""
-        return (p.balloon_fill_ml, p.balloon_shape, p.balloon_aspect)
+        return (p.balloon_fill_ml, p.balloon_shape, p.balloon_aspect, p.balloon_segments)
 
     def attach(self, spec: mujoco.MjSpec, p: Params, variant: Variant) -> None:
-        attach_fragment(spec, FRAGMENT_XML)
         radial, axial = semi_axes_m(p)
         a0, c0 = radial - SKIN_M, axial - SKIN_M  # the cage's half-width and half-length
+        if p.balloon_segments > 1:
+            attach_fragment(spec, None, balloon_rings.fragment_xml(
+                int(p.balloon_segments), a0, c0, SKIN_M, mass_kg(p), NODE_SHARE,
+                p.balloon_membrane_stiffness_N_per_m, NODE_DAMPING, axial + GAP_M))
+            add_arm_sensors(spec, variant)
+            add_traction(spec, p)
+            return
+        attach_fragment(spec, FRAGMENT_XML)
         r0 = R30_M - SKIN_M  # the XML's
         flex = next(f for f in spec.flexes if f.name == "balloon")
         vert = np.array(flex.vert).reshape(-1, 3) * np.array([a0 / r0, a0 / r0, c0 / r0])
@@ -442,7 +543,9 @@ class DeformableBalloon(RigidBalloon):
         add_traction(spec, p)
 
     def bind(self, model: mujoco.MjModel, variant: Variant) -> Binding:
-        return _DeformableBinding(model, variant)
+        f = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, "balloon")
+        rings = model.flex_nodenum[f] > len(NODES)
+        return (_RingsBinding if rings else _DeformableBinding)(model, variant)
 
     def record(self, rec: Any, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         import rerun as rr
