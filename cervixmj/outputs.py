@@ -27,10 +27,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from cervixmj import params as params_mod
-from cervixmj import variants
-from cervixmj.induction import Induction
-from cervixmj.parameter import ParameterError, saved_run
+from cervixmj import run_folder, variants
+from cervixmj.parameter import ParameterError, one_line
 from cervixmj.trajectory import Trajectory
 
 _UMASK = os.umask(0)
@@ -242,7 +240,9 @@ def load_run_with_motion(folder: str, verb: str, overridden: bool = False) -> Tr
 
 def load_run(folder: str | Path) -> Trajectory:
     """The Trajectory a run folder holds (``cervixmj simulate --out`` or :func:`write_run`):
-    columns, summary, parameters and, where written, the joint positions."""
+    columns, summary, parameters and, where written, the joint positions; refused in one
+    line (ParameterError) unless it is a run its model could have written
+    (cervixmj/run_folder.py)."""
     folder = Path(folder)
     where = f"--run {str(folder)!r}"
     if not folder.is_dir():
@@ -251,31 +251,31 @@ def load_run(folder: str | Path) -> Trajectory:
         if not (folder / name).is_file():
             raise ParameterError(f"{where}: not a run folder ({name} missing)")
     try:
-        summary = json.loads((folder / "summary.json").read_text())
-        columns = read_csv(folder / "trajectory.csv")
-        joint_file = folder / "joint_positions.csv"
-        joints = read_csv(joint_file) if joint_file.is_file() else None
-    except (OSError, ValueError, UnicodeDecodeError, IndexError) as exc:
-        raise ParameterError(f"{where}: unreadable run files ({exc})") from None
-    if (not isinstance(summary, dict) or not isinstance(summary.get("params"), dict)
-            or summary.get("model") not in variants.REGISTRY):
-        raise ParameterError(f"{where}: summary.json lacks the model or the parameters")
-    if "time_s" not in columns or len(columns["time_s"]) < 2:
-        raise ParameterError(f"{where}: trajectory.csv holds no run (fewer than two rows)")
-    with saved_run():  # a schedule file it names need not exist any more
-        p = params_mod.load(overrides=summary["params"], model=summary["model"])
-    try:
-        induction = Induction(p, summary.get("scenario"), summary["model"])
-    except ParameterError as exc:
-        raise ParameterError(f"{where}: {exc}") from None
-    qpos = None
-    if joints is not None:
-        names = joint_names(induction.variant.spec(p))
-        if list(joints)[1:] != names or not np.array_equal(joints.get("time_s"), columns["time_s"]):
-            raise ParameterError(f"{where}: joint_positions.csv does not match the model or the "
-                                 "trajectory's rows")
+        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as exc:
+        raise ParameterError(f"{where}: summary.json is not a run's summary "
+                             f"({one_line(exc, 200)})") from None
+    induction = run_folder.induction_of(summary, where)
+    columns = _read_run_csv(folder / "trajectory.csv", where)
+    joint_file = folder / "joint_positions.csv"
+    qpos = joints = None
+    if joint_file.is_file():
+        joints = _read_run_csv(joint_file, where)
+        names = joint_names(induction.variant.spec(induction.params))
+        if list(joints) != ["time_s", *names]:
+            raise ParameterError(f"{where}: joint_positions.csv does not hold the joints of the "
+                                 f"{induction.model} model with its device (time_s, {names[0]}, ...)")
         qpos = np.column_stack([joints[n] for n in names])
-    return Trajectory(columns, summary, induction, qpos=qpos)
+    run = Trajectory(columns, summary, induction, qpos=qpos)
+    run_folder.check(run, where, joints)
+    return run
+
+
+def _read_run_csv(path: Path, where: str) -> dict[str, np.ndarray]:
+    try:
+        return read_csv(path)
+    except (OSError, ValueError, UnicodeDecodeError, IndexError) as exc:
+        raise ParameterError(f"{where}: unreadable run file ({one_line(exc, 200)})") from None
 
 
 def write_table(rows: Sequence[dict[str, Any]], csv_path: Path, md_path: Path) -> str:
