@@ -48,6 +48,11 @@ MAY_BE_NAN = "desired_rate_cm_per_h"
 SUMMARY_TYPES = {"model": str, "scenario": str, "device": str, "tissue_law": str,
                  "end_reason": str, "end_time_h": float, "final_dilation_cm": float,
                  "final_effacement_cm": float, "params": dict}
+#: The columns simulation.sampled writes as the mean of the arms' (``_armK``) columns.
+MEAN_OF_ARMS = ("dilation_cm", "effacement_cm", "theta_R1_rad", "k1_Nm_per_rad", "k2_N_per_m")
+#: The summary's fields of a run that went on after its device's end event
+#: (simulation.after_release), and the columns they are read from at the last row.
+AFTER_RELEASE = {"post_expulsion_h": "time_s", "dilation_after_expulsion_cm": "dilation_cm"}
 #: The mechanism's bounds: the share of l that simulation.physical_bounds allows beyond them.
 BOUND_SHARE = 0.01
 #: How far a kinematic column may be from what the joint positions give, as a share of
@@ -57,6 +62,9 @@ MAX_TIME, FULL_DILATION = "max_time", "full_dilation"
 #: How far past a device's event the state that must show it is taken, as a share of the
 #: joint positions' last stretch into it: the event row itself lies on the event's threshold.
 PAST_END = 1e-3
+#: Two sensor readings, unlike in sign and size: what a device's state gives the same with
+#: either comes from the joint positions alone.
+SENSOR_FILLS = (0.5, -1.5)
 
 
 def _shown(value: Any) -> str:
@@ -128,6 +136,7 @@ def check(run: Trajectory, where: str, joints: dict[str, np.ndarray] | None = No
         _check_rows(cols["time_s"], joints["time_s"], where)
         _check_finite(joints, "joint_positions.csv", where)
         _check_joints(run, layout, list(joints)[1:], where)
+    _check_arm_means(run, where)
     _check_bounds(run, where)
     _check_end(run, layout, where)
 
@@ -239,32 +248,83 @@ def _check_joints(run: Trajectory, layout: Layout, names: list[str], where: str)
                 f"joint_positions.csv gives {given[i]:.6g} with the summary's parameters "
                 f"(wall_thickness_cm = {p.wall_thickness_cm:g}, initial_opening_cm = "
                 f"{p.initial_opening_cm:g})")
+    _check_device_columns(run, layout, where)
+
+
+def _check_device_columns(run: Trajectory, layout: Layout, where: str) -> None:
+    """The device's columns that its state gives from the joint positions alone (the same
+    whatever the sensors read: the balloon's centre, a soft balloon's size), at the rows
+    that are steps of the loop, where its log holds that state exactly: not between steps
+    (interpolated), nor from the end to a step after it (the step of an end event ends
+    at the event and logs what its substeps saw)."""
+    t, p = run["time_s"], run.params
+    h, end_s = p.timestep_s, run.summary["end_time_h"] * 3600.0
+    on_step = np.abs(t - np.round(t / h) * h) <= 1e-9 * np.maximum(t, 1.0)
+    rows = np.flatnonzero(on_step & ~((t >= end_s * (1.0 - 1e-9)) & (t <= end_s + h * (1.0 + 1e-9))))
+    if not len(rows):
+        return
+    state = {fill: layout.binding.state(run.qpos[rows], np.full((len(rows), layout.model.nsensordata), fill))
+             for fill in SENSOR_FILLS}
+    ours, other = (layout.binding.columns(state[fill]) for fill in SENSOR_FILLS)
+    tol = KINEMATIC_SHARE * (p.wall_thickness_cm + p.initial_opening_cm)
+    for name, given in ours.items():
+        if not np.array_equal(given, other[name]):
+            continue  # (of the sensors too: not saved)
+        saved = run[name][rows]
+        off = ~(np.abs(saved - given) <= tol + 1e-9 * np.abs(given))
+        if off.any():
+            i = int(rows[np.argmax(off)])
+            raise ParameterError(f"{where}: trajectory.csv row {i + 1} (t = {t[i]:.6g} s): {name} = "
+                                 f"{run[name][i]:.6g}, but joint_positions.csv gives "
+                                 f"{given[np.argmax(off)]:.6g}")
+
+
+def _check_arm_means(run: Trajectory, where: str) -> None:
+    """Each of MEAN_OF_ARMS, where the model writes it per arm, is the arms' mean."""
+    n = run.induction.variant.n_arms
+    for name in MEAN_OF_ARMS:
+        arms = [f"{name}_arm{k}" for k in range(n)]
+        if not all(a in run.columns for a in arms):
+            continue
+        mean = np.mean([run[a] for a in arms], axis=0)
+        off = ~(np.abs(run[name] - mean) <= 1e-9 * np.max(np.abs(mean)) + 1e-12)
+        if off.any():
+            i = int(np.argmax(off))
+            raise ParameterError(f"{where}: trajectory.csv row {i + 1} (t = {run['time_s'][i]:.6g} s): "
+                                 f"{name} = {run[name][i]:.6g}, but the mean of its arms' columns is "
+                                 f"{mean[i]:.6g}")
 
 
 def _bounds(p: params_mod.Params) -> dict[str, tuple[float, float]]:
-    """Each kinematic column's range on the mechanism (Eq. 4), with physical_bounds'
-    tolerance: dilation is twice the opening radius s_init + P1, P1 and P2 in [0, l]."""
+    """Each column's range where the model bounds it: the kinematic ones on the mechanism
+    (Eq. 4), with physical_bounds' tolerance (dilation is twice the opening radius
+    s_init + P1, P1 and P2 in [0, l]); the springs are never negative, the catheter pulls
+    at most traction_total_N."""
     l, s0 = p.wall_thickness_cm, p.initial_opening_cm
     tol = BOUND_SHARE * l
     return {"dilation_cm": (2.0 * (s0 - tol), 2.0 * (s0 + l + tol)),
             "effacement_cm": (-tol, l + tol),
-            "closure_error_cm": (0.0, tol)}
+            "closure_error_cm": (0.0, tol),
+            "k1_Nm_per_rad": (0.0, math.inf), "k2_N_per_m": (0.0, math.inf),
+            "traction_N": (0.0, p.traction_total_N * (1.0 + 1e-9))}
 
 
 def _check_bounds(run: Trajectory, where: str) -> None:
     p = run.params
+    bounds = _bounds(p)
     for name, values in run.columns.items():
         base = name.rsplit("_arm", 1)[0]
-        if base not in _bounds(p):
+        if base not in bounds:
             continue
-        lo, hi = _bounds(p)[base]
+        lo, hi = bounds[base]
         out = ~((values >= lo) & (values <= hi))
         if out.any():
             i = int(np.argmax(out))
             raise ParameterError(
                 f"{where}: trajectory.csv row {i + 1} (t = {run['time_s'][i]:.6g} s): {name} = "
-                f"{values[i]:.6g} is outside the mechanism's [{lo:.4g}, {hi:.4g}] for "
-                f"wall_thickness_cm = {p.wall_thickness_cm:g}, initial_opening_cm = {p.initial_opening_cm:g}")
+                f"{values[i]:.6g} is outside the model's [{lo:.4g}, {hi:.4g}] for its parameters "
+                f"(wall_thickness_cm = {p.wall_thickness_cm:g}, initial_opening_cm = "
+                f"{p.initial_opening_cm:g}, traction_total_N = {p.traction_total_N:g})")
 
 
 def _check_end(run: Trajectory, layout: Layout | None, where: str) -> None:
@@ -286,6 +346,7 @@ def _check_end(run: Trajectory, layout: Layout | None, where: str) -> None:
         raise ParameterError(f"{where}: summary.json end_time_h = {s['end_time_h']:.6g} "
                              f"({reason}), but trajectory.csv runs on to {t[-1] / 3600:.6g} h")
     held = ~after
+    _check_after_release(run, after, end_s, where)
     _check_reason(run, reason, end_s, held, where)
     ends = np.flatnonzero(np.abs(t - end_s) <= tol_s)
     end = int(ends[-1]) if len(ends) else None  # (a resampled run, phantom/runs.py, may
@@ -296,6 +357,22 @@ def _check_end(run: Trajectory, layout: Layout | None, where: str) -> None:
         if layout.binding.checks:
             _check_device(run, layout, states, reason, end_s, held, where)
         _check_device_summary(run, layout, states, reason, end_s, held, end, where)
+
+
+def _check_after_release(run: Trajectory, after: np.ndarray, end_s: float, where: str) -> None:
+    """The fields of a run that went on without its device: the columns' at the last row
+    where it did (the time since the end in hours), none where it did not."""
+    s, last = run.summary, len(after) - 1
+    for key, column in AFTER_RELEASE.items():
+        if not after.any():
+            if s.get(key) is not None:
+                raise ParameterError(f"{where}: summary.json {key} = {_shown(s[key])}, but trajectory.csv "
+                                     "ends at the end time (a run that went on after it has that)")
+            continue
+        value = (run["time_s"][last] - end_s) / 3600.0 if column == "time_s" else run[column][last]
+        if not (_is_number(s.get(key)) and abs(s[key] - value) <= 1e-6 + 1e-9 * abs(value)):
+            raise ParameterError(f"{where}: summary.json {key} = {_shown(s.get(key))}, but "
+                                 f"trajectory.csv's last row gives {value:.6g}")
 
 
 def _check_final(run: Trajectory, end: int, where: str) -> None:
@@ -363,25 +440,24 @@ def _check_device(run: Trajectory, layout: Layout, states: np.ndarray, reason: s
             raise ParameterError(f"{where}: trajectory.csv row {i + 1} (t = {t[i]:.6g} s): the device "
                                  f"is {said} there, but summary.json end_reason = {reason!r} at "
                                  f"{end_s / 3600:.6g} h")
-    if event:
-        past = _state_past_end(layout, t, qpos, states, end_s, held, p.timestep_s)
-        if _event(layout, past, end_s, p) != reason:
-            raise ParameterError(f"{where}: summary.json end_reason = {reason!r} at {end_s / 3600:.6g} h, "
-                                 "but the joint positions do not take the device there")
+    if event and reason not in (_event(layout, past, end_s, p) for past in
+                                _states_past_end(layout, t, qpos, states, end_s, held, p.timestep_s)):
+        raise ParameterError(f"{where}: summary.json end_reason = {reason!r} at {end_s / 3600:.6g} h, "
+                             "but the joint positions do not take the device there")
 
 
-def _state_past_end(layout: Layout, t: np.ndarray, qpos: np.ndarray, states: np.ndarray,
-                    end_s: float, held: np.ndarray, step_s: float) -> np.ndarray:
-    """The device's state just after the end: at the first row after it where the run
-    went on without the device, else a little (PAST_END of the last stretch, which is at
-    least half a step: more than rounding) along the joint positions' way into the end."""
-    after = np.flatnonzero(~held)
-    if len(after):
-        return states[after[0]]
+def _states_past_end(layout: Layout, t: np.ndarray, qpos: np.ndarray, states: np.ndarray,
+                     end_s: float, held: np.ndarray, step_s: float) -> list[np.ndarray]:
+    """The device's states just after the end, one of which must show its event: a little
+    (PAST_END) further along the joint positions' last stretch into the end (at least half
+    a step long: more than rounding), and at the first row after the end where the run went
+    on without the device (a resampled run may have no row at the event; after it the
+    device's failures are no longer checked, so they may hide the event)."""
     last = int(np.flatnonzero(held)[-1])
     prev = int(np.flatnonzero(t <= end_s - 0.5 * min(step_s, end_s))[-1])
     ahead = qpos[last] + PAST_END * (qpos[last] - qpos[prev])
-    return _device_states(layout, ahead[None])[0]
+    after = np.flatnonzero(~held)
+    return [_device_states(layout, ahead[None])[0], *states[after[:1]]]
 
 
 def _check_device_summary(run: Trajectory, layout: Layout, states: np.ndarray, reason: str,

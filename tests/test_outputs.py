@@ -209,7 +209,8 @@ def _cut(rows):
 def _beyond_the_mechanism(folder):
     """A run without joint positions whose dilation is wider than the cervix can open."""
     (folder / "joint_positions.csv").unlink()
-    _csv("trajectory.csv", _cells("dilation_cm", (3, 2 * 2.25 + 0.5)))(folder)
+    for name in ("dilation_cm", *(f"dilation_cm_arm{k}" for k in range(4))):
+        _csv("trajectory.csv", _cells(name, (3, 2 * 2.25 + 0.5)))(folder)
 
 
 TAMPERED = {  # (run, damage, what the one line must say)
@@ -223,7 +224,7 @@ TAMPERED = {  # (run, damage, what the one line must say)
     "negative dilation": ("short", _csv("trajectory.csv", _cells("dilation_cm", (2, -5.0))),
                           "dilation_cm = -5, but joint_positions.csv gives"),
     "dilation beyond the mechanism": ("short", _beyond_the_mechanism,
-                                      "dilation_cm = 5 is outside the mechanism's [-0.045, 4.545]"),
+                                      "dilation_cm = 5 is outside the model's [-0.045, 4.545]"),
     "expelled, says the summary": ("short", _summary(lambda s: s.update(
         end_reason="expelled", expulsion_time_h=0.2, dilation_at_expulsion_cm=0.04)),
         "end_reason = 'expelled' at 0.2 h, but the joint positions do not take the device there"),
@@ -233,6 +234,18 @@ TAMPERED = {  # (run, damage, what the one line must say)
                                        "but trajectory.csv runs on to"),
     "an earlier expulsion time": ("expelled", _summary(lambda s: s.update(expulsion_time_h=0.5)),
                                   "expulsion_time_h = 0.5, but the run's columns and parameters give"),
+    "one arm's spring edited": ("short", _csv("trajectory.csv", _cells("k1_Nm_per_rad_arm2", (5, 7.0))),
+                                "k1_Nm_per_rad = 0.0996718, but the mean of its arms' columns is 1.82475"),
+    "a negative spring": ("short", _csv("trajectory.csv", lambda c: [c[k].__setitem__(5, -1.0) for k in c
+                                                                     if k.startswith("k2_N_per_m")]),
+                          "k2_N_per_m = -1 is outside the model's [0, inf]"),
+    "the balloon moved in joint_positions.csv": (
+        "short", _csv("joint_positions.csv", _cells("balloon_y_m", (4, 0.17))),
+        "row 5 (t = 240 s): balloon_y_cm = -1.74845e-15, but joint_positions.csv gives 17"),
+    "a recoil that was not": ("short", _summary(lambda s: s.update(dilation_after_expulsion_cm=1.0)),
+                              "dilation_after_expulsion_cm = 1.0, but trajectory.csv ends at the end time"),
+    "another recoil": ("expelled", _summary(lambda s: s.update(dilation_after_expulsion_cm=1.0)),
+                       "dilation_after_expulsion_cm = 1.0, but trajectory.csv's last row gives"),
     "no end_reason": ("short", _summary(lambda s: s.pop("end_reason")), "summary.json end_reason missing"),
     "no end_time_h": ("short", _summary(lambda s: s.pop("end_time_h")), "summary.json end_time_h missing"),
     "NaN dilation at expulsion": ("expelled", _summary(lambda s: s.update(
