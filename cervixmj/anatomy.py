@@ -37,6 +37,7 @@ VAGINA_DEPTH = 0.7  # upper vagina drawn this far below the external os
 # surface (each vertex costs upload time every frame); the curves need more.
 N_FUNNEL, N_CANAL, N_LIP, N_PORTIO, N_UTERUS, N_FORNIX = 2, 2, 9, 2, 10, 10
 N_AZIMUTH = 64  # around the whole canal (a cutaway draws half)
+ATTACH_THETA = 0.6  # rad: the generic pose the meshes are compiled at (attach_theta)
 
 #: rgba of each mesh (the cutaway section is lighter: cut tissue)
 COLORS = {
@@ -90,6 +91,15 @@ class Sizes:
     @classmethod
     def of(cls, p) -> Sizes:
         return cls(p.wall_thickness_m, p.initial_opening_m, p.cervix_length_cm / 100.0)
+
+
+def attach_theta(sz: Sizes) -> float:
+    """The R1 angle the meshes are compiled at: ATTACH_THETA, or less where the cervix
+    would efface most of its canal away there (l sin(theta) near its length: a thick wall
+    or a short canal), which leaves the canal's mesh no area, a mesh MuJoCo refuses ("mesh
+    surface area is too small"). The canal keeps a quarter of its length at least; each
+    frame rewrites the vertices anyway."""
+    return min(ATTACH_THETA, math.asin(min(1.0, 0.75 * sz.length / sz.l)))
 
 
 @functools.cache  # (every frame asks for the same few: made once, never written to)
@@ -376,7 +386,7 @@ class Anatomy:
     def attach(self, spec: mujoco.MjSpec, see_through: bool) -> None:
         """Add the meshes (at a generic pose, so that no vertex coincides) and their geoms,
         visual only."""
-        for name, (v, _, f) in self.surfaces(np.full(1, 0.6)).items():
+        for name, (v, _, f) in self.surfaces(np.full(1, attach_theta(self.sizes))).items():
             mesh = spec.add_mesh(name=PREFIX + name, uservert=v.ravel().tolist(),
                                  userface=f.ravel().tolist())
             mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
