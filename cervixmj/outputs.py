@@ -166,12 +166,13 @@ def csv_text(columns: Mapping[str, Any], comments: Sequence[str] = ()) -> str:
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """A CSV of numbers by column name; ValueError naming the file if it is not one."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # numpy only warns on an empty file
         try:
             data = np.genfromtxt(path, delimiter=",", names=True)
-        except UserWarning as exc:
-            raise ValueError(f"{Path(path).name}: {exc}") from None
+        except (UserWarning, ValueError) as exc:  # (rows of another length: a ValueError)
+            raise ValueError(f"{Path(path).name}: {one_line(exc, 200)}") from None
     if data.dtype.names is None:
         raise ValueError(f"{Path(path).name}: no header")
     return {name: np.atleast_1d(data[name]) for name in data.dtype.names}
@@ -261,7 +262,7 @@ def load_run(folder: str | Path) -> Trajectory:
     qpos = joints = None
     if joint_file.is_file():
         joints = _read_run_csv(joint_file, where)
-        names = joint_names(induction.variant.spec(induction.params))
+        names = joint_names(run_folder.spec_of(induction, where))
         if list(joints) != ["time_s", *names]:
             raise ParameterError(f"{where}: joint_positions.csv does not hold the joints of the "
                                  f"{induction.model} model with its device (time_s, {names[0]}, ...)")

@@ -27,6 +27,7 @@ Each refusal is a ParameterError of one line naming the file and the row or key.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Iterator
 from typing import Any
 
@@ -76,8 +77,8 @@ def _is_number(value: Any) -> bool:
 
 
 def non_finite(value: Any, key: str = "") -> Iterator[str]:
-    """The keys (dotted) of the NaN or infinite numbers in a parsed summary: a run writes
-    null where it has no number."""
+    """The keys (dotted) of the NaN or infinite numbers in a parsed summary (and integers
+    no float holds): a run writes null where it has no number."""
     if isinstance(value, dict):
         for k, v in value.items():
             yield from non_finite(v, f"{key}.{k}" if key else str(k))
@@ -85,6 +86,8 @@ def non_finite(value: Any, key: str = "") -> Iterator[str]:
         for i, v in enumerate(value):
             yield from non_finite(v, f"{key}[{i}]")
     elif isinstance(value, float) and not math.isfinite(value):
+        yield key
+    elif isinstance(value, int) and not isinstance(value, bool) and abs(value) > sys.float_info.max:
         yield key
 
 
@@ -141,17 +144,22 @@ def check(run: Trajectory, where: str, joints: dict[str, np.ndarray] | None = No
     _check_end(run, layout, where)
 
 
+def spec_of(induction: Induction, where: str, compiled: bool = False) -> Any:
+    """The MjSpec (``compiled``: the MjModel) of a saved run's parameters, or ParameterError
+    naming the summary (a shape file gone, a model MuJoCo refuses)."""
+    try:
+        variant = induction.variant
+        return variant.build(induction.params) if compiled else variant.spec(induction.params)
+    except ParameterError as exc:
+        raise ParameterError(f"{where}: summary.json params: {exc}") from None
+    except Exception as exc:
+        raise ParameterError(f"{where}: summary.json params: the {induction.model} model cannot be "
+                             f"built from them ({one_line(exc, 200)})") from None
+
+
 def _layout(run: Trajectory, where: str) -> Layout:
     """The compiled model of the run's parameters, as the loop laid it out."""
-    p = run.params
-    try:
-        model = run.induction.variant.build(p)
-    except ParameterError as exc:
-        raise ParameterError(f"{where}: summary.json: {exc}") from None
-    except Exception as exc:
-        raise ParameterError(f"{where}: summary.json params: the {run.model} model cannot be built "
-                             f"from them ({one_line(exc, 200)})") from None
-    return Layout(run.induction.variant, p, model)
+    return Layout(run.induction.variant, run.params, spec_of(run.induction, where, compiled=True))
 
 
 def _fake_log(layout: Layout, t: np.ndarray, qpos: np.ndarray, fill: float) -> np.ndarray:
