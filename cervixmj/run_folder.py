@@ -10,16 +10,26 @@ that rounding cannot cross:
 
 * the columns are the model's own (their names from ``simulation.sampled``), all finite
   (``desired_rate_cm_per_h`` may be NaN throughout: a law with no set point), time starts
-  at 0 and increases row by row;
-* the joint positions start at the model's initial pose and give the kinematic columns
-  (dilation, effacement, angles, loop closure) with the summary's parameters, as the loop
-  computed them; every arm inside the mechanism's bounds (``simulation.physical_bounds``'
-  1 % of l);
+  at 0 and increases row by row; the joint positions are on the same rows;
+* the joint positions start at the model's initial pose (which the fill, shape and size of
+  a balloon set) and give the kinematic columns (dilation, effacement, angles, loop
+  closure) with the summary's parameters, as the loop computed them, and the device's
+  columns that they alone give (the balloon's centre) on the loop's step rows;
+* each arm inside the mechanism's bounds (``simulation.physical_bounds``' 1 % of l), the
+  means of the arms' columns their mean, springs never negative, the pull at most
+  ``traction_total_N``;
 * the summary ends where the trajectory ends (or where the device's end event left it),
   for its own reason: ``max_time`` at ``max_time_h``, ``full_dilation`` at the full
-  dilation, a device's event where the device's own check says it happened (and nowhere
-  before); its final dilation and effacement are the columns' there, and the device's
-  summary fields are set or empty as the device writes them for that end.
+  dilation and not before, a device's event where the device's own check, replayed on the
+  joint positions, says it happened (and nowhere before); its final dilation and
+  effacement are the columns' there; the device's summary fields are set or empty as the
+  device writes them for that end, and equal to what the columns give where they follow
+  from them alone; the fields of a run that went on after the event match its last row.
+
+What a run folder does not keep (the sensors' readings, the per-step log between samples)
+is not checked: spring constants, rates and contact forces are only finite and, where the
+model says so, non-negative; parameters that change only the dynamics (dampings, gains,
+gravity) cannot be told from the saved run without simulating it again.
 
 Each refusal is a ParameterError of one line naming the file and the row or key.
 """
