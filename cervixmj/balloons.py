@@ -22,7 +22,7 @@ from typing import Any
 
 from cervixmj import clinic, devices, figures, laws
 from cervixmj.induction import Induction
-from cervixmj.outputs import atomic_write, write_run, write_table
+from cervixmj.outputs import atomic_write, claimed, write_run, write_table
 from cervixmj.parameter import one_line
 from cervixmj.params import ParameterError, Params
 from cervixmj.simulation import simulate
@@ -120,35 +120,36 @@ def run_all(base: Induction, geometries: Sequence[Mapping[str, Any]], traction_k
     cases = [(g, kg, base.with_params(**{"device": device, **g}, traction_total_N=kg * G,
                                       tissue_law=law))
              for law in (tissue_laws or list(laws.REGISTRY)) for kg in traction_kg for g in geometries]
-    rows, curves = [], []
-    for geometry, kg, induction in cases:
-        p = induction.params
-        name = f"{label(geometry)}, {kg:g} kg, {p.tissue_law}"
-        if progress is not None:
-            progress(name)
-        try:
-            traj = simulate(induction)
-        except RuntimeError as exc:  # a failed run is its own row; the comparison goes on
-            rows.append({**_row(geometry, kg, p), "end_reason": "failed: " + one_line(exc)})
-            continue
-        write_run(traj, out / name.replace(" ", "_").replace(",", "").replace(":", "-"))
-        s, cols = traj.summary, traj.columns
-        rows.append({
-            **_row(geometry, kg, p),
-            "end_reason": s["end_reason"],
-            **{k: _number(s.get(k)) for k in devices.get(p.device).table_columns},
-            "time_to_3cm_h": first_crossing_time(cols["time_s"], cols["dilation_cm"], 3.0) / 3600.0,
-            "end_time_h": s["end_time_h"],
-            "max_k1_Nm_per_rad": s["max_k1_Nm_per_rad"],
-            "max_k2_N_per_m": s["max_k2_N_per_m"],
-            "split_steps": s["split_steps"],
-        })
-        curves.append((label(geometry), kg, p.tissue_law, cols, s))
-    # the columns of a whole row first (a failed run's row has the first few only)
-    keys = list(dict.fromkeys(k for r in sorted(rows, key=len, reverse=True) for k in r))
-    rows = [{k: r.get(k, float("nan")) for k in keys} for r in rows]
-    md = write_table(rows, out / "balloons.csv", out / "balloons.md")
-    comparison = clinic.comparison(rows)
-    atomic_write(out / "clinic.md", comparison + "\n")
-    figures.balloon_figure(curves, out / "balloons.png")
+    with claimed(out):  # an output folder of cervixmj's, new, empty or a previous one
+        rows, curves = [], []
+        for geometry, kg, induction in cases:
+            p = induction.params
+            name = f"{label(geometry)}, {kg:g} kg, {p.tissue_law}"
+            if progress is not None:
+                progress(name)
+            try:
+                traj = simulate(induction)
+            except RuntimeError as exc:  # a failed run is its own row; the comparison goes on
+                rows.append({**_row(geometry, kg, p), "end_reason": "failed: " + one_line(exc)})
+                continue
+            write_run(traj, out / name.replace(" ", "_").replace(",", "").replace(":", "-"))
+            s, cols = traj.summary, traj.columns
+            rows.append({
+                **_row(geometry, kg, p),
+                "end_reason": s["end_reason"],
+                **{k: _number(s.get(k)) for k in devices.get(p.device).table_columns},
+                "time_to_3cm_h": first_crossing_time(cols["time_s"], cols["dilation_cm"], 3.0) / 3600.0,
+                "end_time_h": s["end_time_h"],
+                "max_k1_Nm_per_rad": s["max_k1_Nm_per_rad"],
+                "max_k2_N_per_m": s["max_k2_N_per_m"],
+                "split_steps": s["split_steps"],
+            })
+            curves.append((label(geometry), kg, p.tissue_law, cols, s))
+        # the columns of a whole row first (a failed run's row has the first few only)
+        keys = list(dict.fromkeys(k for r in sorted(rows, key=len, reverse=True) for k in r))
+        rows = [{k: r.get(k, float("nan")) for k in keys} for r in rows]
+        md = write_table(rows, out / "balloons.csv", out / "balloons.md")
+        comparison = clinic.comparison(rows)
+        atomic_write(out / "clinic.md", comparison + "\n")
+        figures.balloon_figure(curves, out / "balloons.png")
     return md + "\n\n" + comparison

@@ -33,7 +33,7 @@ import numpy as np
 from cervixmj import params as params_mod
 from cervixmj import variants
 from cervixmj.induction import Induction
-from cervixmj.outputs import atomic_path, atomic_write, csv_text
+from cervixmj.outputs import MARKER, atomic_path, atomic_write, csv_text
 from cervixmj.params import ParameterError
 from cervixmj.sweep import model_and_scenario, table
 
@@ -180,7 +180,7 @@ class Evaluations:
                 raise ParameterError(f"--out {str(out)!r}: holds another calibration (or a damaged "
                                      "one); use another --out or delete it")
             self.done = kept["evaluations"]
-        elif out.is_dir() and any(out.iterdir()):
+        elif out.is_dir() and any(e.name != MARKER for e in out.iterdir()):
             raise ParameterError(f"--out {str(out)!r}: holds files but no calibration; use a new "
                                  "or empty folder")
 

@@ -240,7 +240,7 @@ def _reproduce(args: argparse.Namespace, induction: Induction) -> None:
     from cervixmj.outputs import check_out_dir, check_run_dir
     from cervixmj.reproduce import reproduce
 
-    out = check_out_dir(args.out)
+    out = check_out_dir(args.out, legacy=())
     for scenario in scenarios:
         check_run_dir(out / scenario)
         check_run_dir(out / f"{scenario}_reference")
@@ -261,7 +261,7 @@ def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
     from cervixmj import balloons
     from cervixmj.outputs import check_out_dir
 
-    check_out_dir(args.out)
+    check_out_dir(args.out, legacy=())
     geometries, traction_kg, tissue_laws = balloons.plan(raw_config)
     raw_config = {k: v for k, v in raw_config.items() if k != "balloons"}
     base = Induction.of(variants.WHOLE_MODEL, args.scenario, args.assign, raw_config)
@@ -364,11 +364,11 @@ def _cluster_kwargs(args: argparse.Namespace) -> dict:
 
 def _sweep(args: argparse.Namespace) -> None:
     from cervixmj import sweep
-    from cervixmj.outputs import check_out_dir
+    from cervixmj.outputs import check_out_dir, claimed
 
     cfg = params_mod.read_toml(args.config)
     kwargs = _cluster_kwargs(args)
-    check_out_dir(args.out)
+    check_out_dir(args.out, legacy=("plan.json",))  # (a sweep begun before the marker)
     if args.check:
         bad = sweep.check(cfg, args.out)
         print(f"ok: the sweep file is valid; {bad[0]} points, {len(bad[1])} of them with bad "
@@ -376,7 +376,7 @@ def _sweep(args: argparse.Namespace) -> None:
         for line in bad[1][:10]:
             print(f"  {line}")
         return
-    with Progress("sweep", None, "inductions") as bar:
+    with claimed(args.out), Progress("sweep", None, "inductions") as bar:
         table = sweep.run(cfg, args.out, progress=bar, **kwargs)
     ok = sum(s == "ok" for s in table.column("status").to_pylist())
     print(f"{table.num_rows} inductions ({ok} ok, {table.num_rows - ok} failed) -> "
@@ -385,12 +385,12 @@ def _sweep(args: argparse.Namespace) -> None:
 
 def _sensitivity(args: argparse.Namespace) -> None:
     from cervixmj import sensitivity
-    from cervixmj.outputs import check_out_dir
+    from cervixmj.outputs import check_out_dir, claimed
 
     cfg = params_mod.read_toml(args.config)
     kwargs = _cluster_kwargs(args)
-    check_out_dir(args.out)
-    with Progress("sensitivity", None, "inductions") as bar:
+    check_out_dir(args.out, legacy=("sweep/plan.json",))
+    with claimed(args.out), Progress("sensitivity", None, "inductions") as bar:
         md = sensitivity.run(cfg, args.out, progress=bar, **kwargs)
     print(md)
     print(f"indices, bar chart and the underlying sweep in {Path(args.out)}/")
@@ -398,19 +398,19 @@ def _sensitivity(args: argparse.Namespace) -> None:
 
 def _calibrate(args: argparse.Namespace) -> None:
     from cervixmj import calibrate
-    from cervixmj.outputs import check_out_dir
+    from cervixmj.outputs import check_out_dir, claimed
 
     cfg = params_mod.read_toml(args.config)
     if args.workers is not None and not 1 <= args.workers <= 64:
         raise ParameterError(f"--workers {args.workers}: must be in [1, 64]")
-    check_out_dir(args.out)
+    check_out_dir(args.out, legacy=("evaluations.json",))
     plan = calibrate.plan_from_config(cfg)  # every name, bound and target checked before anything runs
     if args.check:
         calibrate.Evaluations(plan, Path(args.out))  # a folder it may write or resume
         print(f"ok: the calibration file is valid; {len(plan.fit)} parameters, {len(plan.runs)} runs, "
               f"{len(plan.targets)} targets, at most {plan.max_evaluations} evaluations")
         return
-    with Progress("calibrate", None, "inductions") as bar:
+    with claimed(args.out), Progress("calibrate", None, "inductions") as bar:
         summary = calibrate.fit(plan, args.out, workers=args.workers, progress=bar)
     for name, value in summary["fitted"].items():
         print(f"{name} = {value:.6g}")
@@ -486,7 +486,10 @@ COMMANDS = {"simulate": _simulate_command, "reproduce": _reproduce_command,
 def main(argv: Sequence[str] | None = None) -> int:
     """Exit codes (docs/failures.md): 0 done, 1 the run failed, 2 bad input (nothing
     written), 130 interrupted."""
+    from cervixmj import outputs
+
     args = _parser().parse_args(argv)
+    outputs.COMMAND = args.command  # what the marker of an output folder names
     try:
         check_all(variants.REGISTRY, devices.REGISTRY, laws.REGISTRY)  # a plug-in that failed to load
         COMMANDS[args.command](args)

@@ -2,23 +2,35 @@
 and :func:`load_run`, which reads a run folder back into the Trajectory that wrote it.
 
 Writes are all-or-nothing: each file goes to a temporary name in the same folder and is
-renamed into place, so an interrupted or failed run never leaves a half-written file; a
-run folder is written whole beside the old one and swapped in, so it holds one whole run
-or the previous one. Files get the usual permissions (0666 less the umask). The checks
-``check_out_dir`` / ``check_out_file`` / ``check_run_dir`` let the CLI refuse an output
-path before any work.
+renamed into place (:func:`atomic_path`), so an interrupted or failed run never leaves a
+half-written file; a folder (a run, a render's frames) is written whole beside the old one
+and swapped in (:func:`atomic_dir`), so it holds the whole new output or the old one.
+Temporary names hold the writer's pid: what a killed writer (kill -9) left is removed by
+the next write into the same place. Files get the usual permissions (0666 less the umask).
+
+An output folder is cervixmj's when it holds the marker file :data:`MARKER`, which every
+output folder gets when cervixmj makes it or first writes into it; only then may a later
+run write into it again. The checks ``check_out_dir`` / ``check_run_dir`` /
+``check_frames_dir`` / ``check_out_file`` let the CLI refuse an output path before any work.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import ctypes
+import errno
+import importlib.metadata
 import io
 import json
 import math
 import os
+import re
 import shutil
+import signal
+import sys
 import tempfile
+import threading
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
@@ -36,12 +48,70 @@ from cervixmj.trajectory import Trajectory
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 FILE_MODE = 0o666 & ~_UMASK  # what open() would give; mkstemp alone gives 0600
-#: What a run folder may hold besides its own files (a recording written next to it).
-RUN_FILES = ("trajectory.csv", "summary.json", "joint_positions.csv")
 
 
-#: Temporary names are short, so that any legal output name still has room for them.
+#: Temporary names are short, so that any legal output name still has room for them; each
+#: holds its writer's pid (``.cervixmj-<pid>-<random>``), so that a later writer can tell
+#: what a killed one left from what a live one is writing.
 TMP_PREFIX = ".cervixmj-"
+_TMP_NAME = re.compile(re.escape(TMP_PREFIX) + r"([0-9]+)-")
+#: The suffix of the hidden folder an output is set aside in while its new version takes its
+#: place (where the two cannot be exchanged in one step): should the writer be killed
+#: between the two renames, the next writer puts it back.
+_ASIDE = ".old"
+#: The file that makes a folder cervixmj's: every output folder gets it when cervixmj makes
+#: it or first writes into it (:func:`claimed`, :func:`atomic_dir`), and only a folder that
+#: holds it (or is new or empty) may be written into.
+MARKER = ".cervixmj"
+#: The files of a run folder (write_run); it may hold recordings (``*.rrd``) too.
+RUN_FILES = ("trajectory.csv", "summary.json", "joint_positions.csv", MARKER)
+#: The files that show a run folder made before the marker: a previous run.
+RUN_SIGNATURE = ("summary.json", "trajectory.csv")
+#: The command a marker names: set by cervixmj.cli.main ("python": a library call).
+COMMAND = "python"
+_SWEPT: set[str] = set()  # the folders this process has cleared of killed writers' leftovers
+
+
+def tmp_prefix() -> str:
+    return f"{TMP_PREFIX}{os.getpid()}-"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):  # another user's process, or no pid: keep its files
+        return True
+    return True
+
+
+def sweep_stale(folder: Path, once: bool = False) -> None:
+    """Remove from ``folder`` the temporary files and folders of cervixmj writers that are
+    gone (killed with -9, which no handler sees); ``once``: only if this process has not
+    already (a sweep's chunks are thousands of files in one folder). An output that a
+    killed swap had set aside, with nothing in its place since, is put back."""
+    key = os.path.realpath(folder)
+    if once and key in _SWEPT:
+        return
+    _SWEPT.add(key)
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return
+    for entry in entries:
+        found = _TMP_NAME.match(entry.name)
+        if found is None or _alive(int(found.group(1))):
+            continue
+        if entry.is_dir(follow_symlinks=False):
+            if entry.name.endswith(_ASIDE):
+                for kept in Path(entry.path).iterdir():
+                    if not os.path.lexists(folder / kept.name):
+                        os.rename(kept, folder / kept.name)
+            shutil.rmtree(entry.path, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                os.unlink(entry.path)
 
 
 @contextlib.contextmanager
@@ -49,18 +119,23 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """The one way a file is written: the block writes a hidden sibling of ``path`` (same
     suffix: encoders pick the format by it), which is renamed onto ``path`` when the block
     ends and removed if it raises, so ``path`` holds the whole new file or the old one, and
-    no temporary file is left behind. The file gets the usual permissions."""
+    no temporary file is left behind. The file gets the usual permissions. A write that
+    fails names ``path`` (an OSError of a plain write names no file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=TMP_PREFIX, suffix=path.suffix)
+    sweep_stale(path.parent, once=True)
+    suffix = path.suffix if len(path.suffix) <= 16 else ""  # (a long one is no format's)
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=tmp_prefix(), suffix=suffix)
     os.close(fd)
     tmp = Path(name)
     try:
         yield tmp
         os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and exc.filename is None:
+            exc.filename = str(path)
         raise
 
 
@@ -68,6 +143,136 @@ def atomic_write(path: str | Path, text: str) -> None:
     """``text`` (UTF-8, newlines as given) as the file ``path``, whole (:func:`atomic_path`)."""
     with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
         fh.write(text)
+
+
+def _marker_text() -> str:
+    try:
+        version = importlib.metadata.version("cervixmj")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
+    return json.dumps({"made_by": f"cervixmj {version}", "command": COMMAND,
+                       "means": "cervixmj wrote this folder; a later cervixmj run may replace "
+                                "what is in it"}, indent=2) + "\n"
+
+
+@contextlib.contextmanager
+def claimed(path: str | Path) -> Iterator[Path]:
+    """The output folder ``path`` for the block that writes into it: made if new and marked
+    as cervixmj's (:data:`MARKER`), so that a later run may write there again; what killed
+    writers left in it is removed. If the block raises before writing anything there, the
+    folder is left as it was (a new one is removed again): bad input writes nothing."""
+    out = Path(path)
+    made, up = [], out
+    while not os.path.lexists(up):
+        made.append(up)  # innermost first
+        up = up.parent
+    out.mkdir(parents=True, exist_ok=True)
+    marker = out / MARKER
+    added = not marker.is_file()
+    if added:
+        atomic_write(marker, _marker_text())
+    try:
+        yield out
+    except BaseException:
+        if added and os.listdir(out) == [MARKER]:
+            marker.unlink()
+            for folder in made:
+                with contextlib.suppress(OSError):
+                    folder.rmdir()
+        raise
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | Path, keep: str | None = None) -> Iterator[Path]:
+    """The one way a whole folder is written: the block fills a new hidden sibling of
+    ``path`` (marked as cervixmj's), which then takes ``path``'s place in one step, so
+    ``path`` holds the whole new folder or the old one; if the block raises, the sibling is
+    removed. ``keep``: a pattern of the old folder's files that the new one keeps (hard
+    links: nothing is copied, so nothing can be lost on the way). Through a link, the folder
+    it points to is replaced and the link kept."""
+    out = Path(path).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    sweep_stale(out.parent)
+    new = Path(tempfile.mkdtemp(dir=out.parent, prefix=tmp_prefix()))
+    try:
+        atomic_write(new / MARKER, _marker_text())
+        yield new
+        for old in sorted(out.glob(keep)) if keep and out.is_dir() else ():
+            if not os.path.lexists(new / old.name):
+                _link(old, new / old.name)
+        os.chmod(new, 0o777 & ~_UMASK)
+    except BaseException:
+        shutil.rmtree(new, ignore_errors=True)
+        raise
+    with _signals_held():  # the swap and the old folder's removal are never left half done
+        old = _swap(new, out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def _link(src: Path, dst: Path) -> None:
+    """``dst`` as a second name of the file (or link) ``src``; a copy where the file system
+    has no hard links."""
+    try:
+        os.link(src, dst, follow_symlinks=False)
+    except OSError:
+        shutil.copy2(src, dst, follow_symlinks=False)
+
+
+def _swap(new: Path, out: Path) -> Path | None:
+    """Put the folder ``new`` in ``out``'s place; returns where the old ``out`` now is (to
+    be removed), None if there was none."""
+    if not os.path.lexists(out):
+        os.rename(new, out)
+        return None
+    if _exchange(new, out):
+        return new
+    aside = Path(tempfile.mkdtemp(dir=out.parent, prefix=tmp_prefix(), suffix=_ASIDE))
+    os.rename(out, aside / out.name)
+    os.rename(new, out)
+    return aside
+
+
+#: renameat2's arguments (linux/fcntl.h, linux/fs.h)
+_AT_FDCWD, _RENAME_EXCHANGE = -100, 2
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Exchange two paths in one step (Linux's renameat2 with RENAME_EXCHANGE), so that no
+    moment has neither; False where the system or the file system cannot (then two renames
+    do, and a kill between them is undone by the next writer: :func:`sweep_stale`)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    libc = ctypes.CDLL(None, use_errno=True)
+    renameat2 = getattr(libc, "renameat2", None)
+    if renameat2 is None:  # a C library older than glibc 2.28
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.EPERM):
+        return False
+    raise OSError(code, os.strerror(code), str(b))
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Ctrl-C and SIGTERM held until the block ends, then acted on. (Python runs its signal
+    handlers in the main thread only: elsewhere nothing interrupts the block.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    previous = {s: signal.signal(s, lambda n, _frame: held.append(n))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
+        if held:
+            signal.raise_signal(held[0])
 
 
 def _writable(path: Path, what: str) -> None:
@@ -95,24 +300,37 @@ def _names_fit(out: Path, what: str) -> None:
         raise ParameterError(f"{what} {str(out)!r}: is a link to {os.readlink(out)!r}, which does not exist")
 
 
-def check_out_dir(path: str | Path, what: str = "--out") -> Path:
-    """An output folder: not empty text, not a file, writable."""
+def check_out_dir(path: str | Path, what: str = "--out",
+                  legacy: Sequence[str] = RUN_SIGNATURE) -> Path:
+    """An output folder: not empty text, not a file, writable; new, empty or cervixmj's (it
+    holds the :data:`MARKER`, or every file of ``legacy``: one made before the marker), so
+    that nobody else's files are replaced or mixed with the run's."""
     if not str(path).strip():
         raise ParameterError(f"{what} '': name a folder (an empty name would write here)")
     out = Path(path)
     _names_fit(out, what)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"{what} {str(path)!r}: is a file, not a folder")
+    if out.is_dir():
+        try:
+            names = sorted(os.listdir(out))
+        except OSError as exc:
+            raise ParameterError(f"{what} {str(path)!r}: cannot read it ({exc.strerror or exc})") from None
+        ours = MARKER in names or bool(legacy) and all((out / name).is_file() for name in legacy)
+        if names and not ours:
+            raise ParameterError(f"{what} {str(path)!r}: holds {names[0]!r} and is not a folder "
+                                 f"cervixmj made (no {MARKER} file in it); use a new or empty folder")
     _writable(out, what)
     return out
 
 
 def check_run_dir(path: str | Path, what: str = "--out") -> Path:
-    """A run folder: as :func:`check_out_dir`, and new, empty, or holding a previous run."""
+    """A run folder: as :func:`check_out_dir`, and new, empty, or holding a previous run
+    (replaced whole; a recording kept in it, ``*.rrd``, stays)."""
     out = check_out_dir(path, what)
     if out.is_dir():
-        other = sorted(e.name for e in out.iterdir()
-                       if e.name not in RUN_FILES and not (e.is_file() and e.suffix == ".rrd"))
+        other = sorted(e.name for e in out.iterdir() if e.name not in RUN_FILES
+                       and not (e.is_file() and e.suffix == ".rrd"))
         if other:
             raise ParameterError(f"{what} {str(path)!r}: holds {other[0]!r}, which is not part of "
                                  "a run; use a new or empty folder (a previous run is replaced)")
@@ -203,28 +421,16 @@ def joint_names(spec: mujoco.MjSpec) -> list[str]:
 def write_run(traj: Trajectory, out_dir: str | Path) -> Path:
     """``out_dir/trajectory.csv``, ``out_dir/summary.json`` (with the full parameters) and,
     for engine runs, ``out_dir/joint_positions.csv`` (MuJoCo's qpos on the same grid, to
-    render or record the run later without simulating again)."""
+    render or record the run later without simulating again), replacing a previous run
+    whole (:func:`atomic_dir`) but for the recordings (``*.rrd``) kept in it."""
     out = check_run_dir(out_dir).resolve()  # through a link: replace what it points to
-    out.parent.mkdir(parents=True, exist_ok=True)
-    new = Path(tempfile.mkdtemp(dir=out.parent, prefix=TMP_PREFIX))
-    try:
+    with atomic_dir(out, keep="*.rrd") as new:
         atomic_write(new / "trajectory.csv", csv_text(traj.columns))
         if traj.qpos is not None:
             names = joint_names(variants.get(traj.model).spec(traj.params))
             columns = {"time_s": traj["time_s"], **dict(zip(names, traj.qpos.T))}
             atomic_write(new / "joint_positions.csv", csv_text(columns))
         atomic_write(new / "summary.json", json.dumps(_jsonable(traj.summary), indent=2) + "\n")
-        os.chmod(new, 0o777 & ~_UMASK)
-        if out.exists():  # swap: between the two renames the old run is kept aside whole
-            old = Path(tempfile.mkdtemp(dir=out.parent, prefix=TMP_PREFIX))
-            os.rename(out, old / out.name)
-            os.rename(new, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.rename(new, out)
-    except BaseException:
-        shutil.rmtree(new, ignore_errors=True)
-        raise
     return out
 
 

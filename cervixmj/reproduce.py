@@ -2,7 +2,8 @@
 
 For each scenario the MuJoCo run and the reference ODE are written to their own folders,
 a long-form comparison table (CSV and Markdown) lists paper / MuJoCo / reference values,
-and one PNG per scenario redraws the paper's Figs. 4-6.
+and one PNG per scenario redraws the paper's Figs. 4-6, all in one output folder that is
+cervixmj's (``outputs.claimed``).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Any
 from cervixmj import figures, laws, reference, smith2013, variants
 from cervixmj.control import SCENARIOS
 from cervixmj.induction import Induction
-from cervixmj.outputs import write_run, write_table
+from cervixmj.outputs import claimed, write_run, write_table
 from cervixmj.params import ParameterError
 from cervixmj.simulation import simulate
 
@@ -52,16 +53,17 @@ def reproduce(base: Induction, out_dir: str | Path,
         raise ParameterError(f"parameter tissue_law = {p.tissue_law!r}: the paper's scenarios and "
                              "their reference are the rate-feedback law")
     runs = {}
-    for scenario in SCENARIOS:
-        if progress is not None:
-            progress(scenario)
-        induction = dataclasses.replace(base, scenario=scenario)
-        engine = simulate(induction)
-        ref = reference.solve(induction)
-        write_run(engine, out / scenario)
-        write_run(ref, out / f"{scenario}_reference")
-        figures.scenario_figure(scenario, engine.columns, ref.columns,
-                                out / f"figure{figures.PAPER_FIGURE[scenario]}_{scenario}.png")
-        runs[scenario] = (engine, ref)
-    md = write_table(comparison_rows(runs), out / "comparison.csv", out / "comparison.md")
+    with claimed(out):
+        for scenario in SCENARIOS:
+            if progress is not None:
+                progress(scenario)
+            induction = dataclasses.replace(base, scenario=scenario)
+            engine = simulate(induction)
+            ref = reference.solve(induction)
+            write_run(engine, out / scenario)
+            write_run(ref, out / f"{scenario}_reference")
+            figures.scenario_figure(scenario, engine.columns, ref.columns,
+                                    out / f"figure{figures.PAPER_FIGURE[scenario]}_{scenario}.png")
+            runs[scenario] = (engine, ref)
+        md = write_table(comparison_rows(runs), out / "comparison.csv", out / "comparison.md")
     return md, runs

@@ -28,7 +28,7 @@ from cervixmj import params as params_mod
 from cervixmj import variants
 from cervixmj.control import SCENARIOS
 from cervixmj.induction import Induction
-from cervixmj.outputs import atomic_path, atomic_write, csv_text
+from cervixmj.outputs import MARKER, atomic_path, atomic_write, csv_text
 from cervixmj.parameter import one_line
 from cervixmj.params import ParameterError
 
@@ -297,7 +297,7 @@ class Sweep:
         """Whether the folder already holds this sweep; ParameterError if another one."""
         plan = self.out / "plan.json"
         if not plan.exists():
-            if self.out.is_dir() and any(self.out.iterdir()):
+            if self.out.is_dir() and any(e.name != MARKER for e in self.out.iterdir()):
                 raise ParameterError(f"--out {str(self.out)!r}: holds files but no sweep; use a new or "
                                      "empty folder")
             return False

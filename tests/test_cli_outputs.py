@@ -1,6 +1,8 @@
-"""What `cervixmj simulate` and `cervixmj reproduce` leave on disk, and determinism."""
+"""What `cervixmj simulate` and `cervixmj reproduce` leave on disk, where they may write it,
+and determinism."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -57,6 +59,11 @@ def test_reproduce_writes_table_figures_and_runs(tmp_path):
     rows = (out / "comparison.csv").read_text().splitlines()
     assert rows[0] == "scenario,quantity,paper,mujoco,reference_ode,mujoco_minus_reference"
     assert len(rows) == 1 + 3 * 6
+    # the folder is cervixmj's now: the command may write into it again
+    assert json.loads((out / ".cervixmj").read_text())["command"] == "reproduce"
+    assert main(["reproduce", "--set", "max_time_h=0.3", "--out", str(out)]) == 0
+    assert json.loads((out / "pin" / "summary.json").read_text())["end_time_h"] == 0.3
+    assert (out / "comparison.csv").read_text().splitlines() != rows
 
 
 def test_a_run_folder_reads_back_as_the_run_that_wrote_it(tmp_path):
@@ -81,3 +88,51 @@ def test_load_run_refuses_what_is_not_a_run(tmp_path, capsys):
     assert main(["record", "--run", str(tmp_path / "empty"), "--out", str(tmp_path / "x.rrd")]) == 2
     assert "not a run folder (summary.json missing)" in capsys.readouterr().err
     assert not (tmp_path / "x.rrd").exists()
+
+
+def test_an_output_folder_cervixmj_did_not_make_is_refused_before_any_work(tmp_path, capsys):
+    """Every command with a folder --out: a folder holding someone's file and no marker is
+    not cervixmj's (reproduce once replaced a comparison.md there, and wrote its runs into
+    /): exit 2 in one line, before any work, the folder as it was."""
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "comparison.md").write_text("mine\n")
+    cfg = tmp_path / "any.toml"
+    cfg.write_text("")  # (the folder is checked before the file's contents)
+    for command in (["simulate"], ["reproduce"], ["balloons"], ["render", "--frames"],
+                    ["sweep", "--config", str(cfg)], ["sweep", "--check", "--config", str(cfg)],
+                    ["sensitivity", "--config", str(cfg)], ["calibrate", "--config", str(cfg)],
+                    ["calibrate", "--check", "--config", str(cfg)], ["phantom"], ["bench", "--tcp", "0"]):
+        assert main([*command, "--out", str(mine)]) == 2, command
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "'comparison.md' and is not a folder cervixmj made" in err, err
+    assert os.listdir(mine) == ["comparison.md"] and (mine / "comparison.md").read_text() == "mine\n"
+
+
+def test_folders_made_before_the_marker_still_take_their_command(tmp_path):
+    """A run folder (summary.json and trajectory.csv) or a sweep folder (plan.json) of an
+    older cervixmj, which has no marker, is still taken (and marked)."""
+    run = tmp_path / "run"
+    assert main(["simulate", "--set", "max_time_h=0.2", "--out", str(run)]) == 0
+    (run / ".cervixmj").unlink()
+    assert main(["simulate", "--set", "max_time_h=0.3", "--out", str(run)]) == 0
+    assert (run / ".cervixmj").is_file()
+    assert json.loads((run / "summary.json").read_text())["end_time_h"] == 0.3
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('model = "quarter"\n[base]\nmax_time_h = 0.2\n[grid]\npin_gain = [10.0]\n')
+    sweep = tmp_path / "sweep"
+    assert main(["sweep", "--config", str(cfg), "--out", str(sweep)]) == 0
+    (sweep / ".cervixmj").unlink()
+    assert main(["sweep", "--config", str(cfg), "--out", str(sweep)]) == 0
+    assert (sweep / ".cervixmj").is_file()
+
+
+def test_a_recording_kept_in_a_run_folder_stays_when_the_run_is_replaced(tmp_path):
+    """The check allows a recording (*.rrd) in a run folder: the next run into the folder
+    keeps it (it replaced the folder whole, recording included)."""
+    out = tmp_path / "run"
+    assert main(["simulate", "--set", "max_time_h=0.2", "--out", str(out)]) == 0
+    (out / "talk.rrd").write_bytes(b"a recording")
+    assert main(["simulate", "--set", "max_time_h=0.3", "--out", str(out)]) == 0
+    assert (out / "talk.rrd").read_bytes() == b"a recording"
+    assert json.loads((out / "summary.json").read_text())["end_time_h"] == 0.3
