@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -284,12 +285,17 @@ def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
 
 def _video_options(args: argparse.Namespace) -> tuple[int, int]:
     """Check --size/--seconds/--fps/--workers before anything runs; (width, height)."""
-    try:
-        width, height = (int(v) for v in args.size.lower().split("x"))
-    except ValueError:
-        raise ParameterError(f"--size {args.size!r}: expected WIDTHxHEIGHT, e.g. 1280x720") from None
-    if not (16 <= width <= 3840 and 16 <= height <= 2160) or width % 2 or height % 2:
-        raise ParameterError(f"--size {args.size!r}: width and height must be even, 16-3840 x 16-2160")
+    from cervixmj.render import MAX_SIZE, MIN_SIZE
+
+    size = re.fullmatch(r"([0-9]{1,6})[xX]([0-9]{1,6})", args.size)
+    if size is None:
+        raise ParameterError(f"--size {args.size!r}: expected WIDTHxHEIGHT in the digits 0-9, "
+                             "e.g. 1280x720")
+    width, height = int(size[1]), int(size[2])
+    if not (MIN_SIZE[0] <= width <= MAX_SIZE[0] and MIN_SIZE[1] <= height <= MAX_SIZE[1]) \
+            or width % 2 or height % 2:
+        raise ParameterError(f"--size {args.size!r}: width and height must be even, "
+                             f"{MIN_SIZE[0]}-{MAX_SIZE[0]} x {MIN_SIZE[1]}-{MAX_SIZE[1]}")
     if not (0.0 < args.seconds <= 600.0):
         raise ParameterError(f"--seconds {args.seconds:g}: must be in (0, 600]")
     if not (1 <= args.fps <= 120):
@@ -301,13 +307,13 @@ def _video_options(args: argparse.Namespace) -> tuple[int, int]:
 
 def _render(args: argparse.Namespace) -> None:
     from cervixmj import render
-    from cervixmj.outputs import check_out_dir, check_out_file
+    from cervixmj.outputs import check_out_file
     from cervixmj.simulation import simulate
 
     size = _video_options(args)
     fmt = "gif" if args.gif else "frames" if args.frames else "mp4"
     if fmt == "frames":
-        check_out_dir(args.out, "--out (--frames)")
+        render.check_frames_dir(args.out)
     else:
         check_out_file(args.out, (f".{fmt}",))
     traj = induction = None

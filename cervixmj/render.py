@@ -19,15 +19,20 @@ says so in one line when no backend can be created.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import dataclasses
+import fcntl
 import math
 import multiprocessing
 import os
 import signal
+import sys
 import tempfile
 import threading
 from collections.abc import Callable, Iterator, Sequence
+from multiprocessing.connection import Connection
 from pathlib import Path
+from typing import IO
 
 import mujoco
 import numpy as np
@@ -39,7 +44,8 @@ from cervixmj.anatomy import OPENING_RGBA, Anatomy, theta_field
 from cervixmj.annotate import Annotator, Label, px_per_cm_at
 from cervixmj.drawing import add_capsule, add_triangle, hours_minutes
 from cervixmj.model import compile_spec
-from cervixmj.outputs import atomic_path
+from cervixmj.outputs import MARKER, atomic_dir, atomic_path, check_out_dir, sweep_stale, tmp_prefix
+from cervixmj.parameter import ParameterError
 from cervixmj.simulation import interpolate_qpos
 from cervixmj.trajectory import Trajectory
 
@@ -52,6 +58,10 @@ BLOCK = 4  # frames a worker takes at a time
 #: fewer frames than this per process and another process costs more than it saves: a
 #: worker spends seconds importing (measured in docs/rendering.md)
 MIN_FRAMES_PER_PROCESS = 100
+#: The frame sizes (width, height, pixels) a video may have: the read-out's font is at least
+#: 12 px, and below about 34 px of width the dilation gauge has no room (Pillow refuses its
+#: circles); from 64 x 48 every camera, model and layer renders.
+MIN_SIZE, MAX_SIZE = (64, 48), (3840, 2160)
 
 
 class RenderError(RuntimeError):
@@ -352,37 +362,42 @@ class Workers:
     They are spawned, never forked: a forked OpenGL (EGL) context is not usable, and this
     process may hold one. Each builds its own renderer, takes blocks of frames from a shared
     counter (a worker still starting takes none and costs nothing) and writes them into one
-    shared-memory array. ``parent_renders=False`` leaves every frame to the workers (a
-    test's check that processes agree bit for bit)."""
+    shared-memory array. Nothing they share is a named semaphore (the counter is claimed
+    under a lock on the frames file), so a killed render leaves nothing in /dev/shm; each
+    gets its video, and sends back its error, over its own pipe; and each dies with this
+    process (:func:`_die_with`), even when it is killed with -9. ``parent_renders=False``
+    leaves every frame to the workers (a test's check that processes agree bit for bit)."""
 
     def __init__(self, n: int, parent_renders: bool = True):
         ctx = multiprocessing.get_context("spawn")
         self.n, self.first = n, 1 if parent_renders else 0
-        self.claimed = ctx.Value("l", 0)  # the next unclaimed frame; its lock guards `taken`
-        self.done, self.taken = ctx.Array("l", n), ctx.Array("l", n)  # frames, blocks per process
-        self.mapped = ctx.Array("b", n)  # whether each worker has mapped the frames file
-        self.errors = ctx.Queue()
-        # Queues with a feeder thread: a put never blocks, so a worker that died before
-        # taking its video (e.g. a script without a __main__ guard) is found, not waited on.
-        self.tasks = [ctx.Queue() for _ in range(self.first, n)]
-        self.procs = [ctx.Process(target=_worker, daemon=True, args=(
-                          q, self.claimed, self.done, self.taken, self.mapped, k, self.errors))
-                      for k, q in zip(range(self.first, n), self.tasks)]
+        self.claimed = ctx.RawValue("l", 0)  # the next unclaimed frame (under _claiming)
+        self.done, self.taken = ctx.RawArray("l", n), ctx.RawArray("l", n)  # frames, blocks per process
+        self.mapped = ctx.RawArray("b", n)  # whether each worker has opened the frames file
+        self.links: list[Connection] = []  # this end of each worker's pipe
+        self.procs: list[multiprocessing.Process] = []
+        self.senders: list[threading.Thread] = []
         self.used = False
         with _ctrl_c_ignored():  # inherited: on Ctrl-C this process ends them, quietly
-            for proc in self.procs:
+            for k in range(self.first, n):
+                ours, theirs = ctx.Pipe()
+                proc = ctx.Process(target=_worker, daemon=True, args=(
+                    theirs, self.claimed, self.done, self.taken, self.mapped, k, os.getpid()))
                 proc.start()
+                theirs.close()  # the worker's end is its own: its death breaks the pipe
+                self.links.append(ours)
+                self.procs.append(proc)
 
     def render(self, job: _Job, progress: Callable[[int, int], None] | None) -> np.ndarray:
         if self.used:
             raise RuntimeError("a Workers pool renders one video")
         self.used = True
-        path, frames = _frames_file(job)
+        path, lock, frames = _frames_file(job)
         n = len(job.times)
 
         def tick() -> None:
             nonlocal path
-            # Unlinked once every worker has it mapped (or is gone), so that even a kill of
+            # Unlinked once every worker has it open (or is gone), so that even a kill of
             # this process leaves no file behind after the first seconds.
             if path and all(self.mapped[k] or not proc.is_alive()
                             for k, proc in enumerate(self.procs, self.first)):
@@ -392,24 +407,26 @@ class Workers:
                 progress(sum(self.done[:]), n)
 
         try:
-            for q in self.tasks:
-                q.put((job, path))
+            for link in self.links:  # sent from threads: a worker still importing holds no one up
+                self.senders.append(threading.Thread(target=_send, args=(link, (job, path)),
+                                                     daemon=True))
+                self.senders[-1].start()
             if self.first:
-                _take_blocks(job, frames, self.claimed, self.done, self.taken, 0, tick)
+                _take_blocks(job, frames, self.claimed, self.done, self.taken, 0, lock, tick)
             for k, proc in enumerate(self.procs, self.first):
                 while proc.is_alive():
-                    with self.claimed.get_lock():  # a worker cannot be claiming meanwhile
+                    with _claiming(lock):  # a worker cannot be claiming meanwhile
                         if self.first and self.claimed.value >= n and self.taken[k] == 0:
                             proc.terminate()  # still starting, and nothing left for it
                     proc.join(0.05)
                     tick()
             if any(proc.exitcode not in (0, -signal.SIGTERM) for proc in self.procs) \
                     or sum(self.done[:]) != n:
-                message = self.errors.get(timeout=1.0) if not self.errors.empty() else \
-                    "a worker stopped"
+                message = next(filter(None, map(_message, self.links)), "a worker stopped")
                 raise RenderError(f"render worker failed: {message}")
         finally:
             self.close()
+            lock.close()
             if path:
                 os.unlink(path)  # the mapping stays until the array is gone
         return frames
@@ -419,14 +436,54 @@ class Workers:
             if proc.is_alive():
                 proc.terminate()
             proc.join()
-        for q in self.tasks:  # (a video no worker took must not hold this process at exit)
-            q.cancel_join_thread()
+        for sender in self.senders:  # done, or failing now that its worker is gone
+            sender.join(5.0)
+        for link in self.links:
+            link.close()
 
     def __enter__(self) -> Workers:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _send(link: Connection, message: object) -> None:
+    with contextlib.suppress(OSError):  # the worker is gone: the parent finds out and says so
+        link.send(message)
+
+
+def _message(link: Connection) -> str | None:
+    """The error a worker sent before it stopped, if any."""
+    try:
+        return link.recv() if not link.closed and link.poll() else None
+    except (EOFError, OSError):
+        return None
+
+
+@contextlib.contextmanager
+def _claiming(lock: IO[bytes]) -> Iterator[None]:
+    """One process at a time claims frames: a lock (flock) on its own open file of the shared
+    frames file, which, unlike a semaphore, the kernel drops with a killed process."""
+    fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+    try:
+        yield
+    finally:
+        fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
+
+
+def _die_with(parent: int) -> None:
+    """Have Linux kill this process when ``parent`` (the process that started it) ends,
+    however it ends (kill -9 leaves it no time to end its workers); end now if it already
+    has. (Elsewhere a worker outlives a killed parent until its video is done.)"""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+#: prctl's option (linux/prctl.h)
+_PR_SET_PDEATHSIG = 1
 
 
 @contextlib.contextmanager
@@ -442,23 +499,26 @@ def _ctrl_c_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def _frames_file(job: _Job) -> tuple[str, np.memmap]:
-    """A shared-memory file (/dev/shm where there is one) mapped as the frames array, which
-    every process writes its frames into."""
-    folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
-    fd, path = tempfile.mkstemp(prefix="cervixmj-frames-", suffix=".u8", dir=folder)
-    os.close(fd)
-    return path, np.memmap(path, dtype=np.uint8, mode="w+", shape=job.shape)
+def _frames_file(job: _Job) -> tuple[str, IO[bytes], np.memmap]:
+    """A shared-memory file (/dev/shm where there is one), open, and mapped as the frames
+    array, which every process writes its frames into; named with this process's pid, so
+    that the next render removes it should this one be killed before it is unlinked."""
+    folder = Path("/dev/shm" if os.path.isdir("/dev/shm") else tempfile.gettempdir())
+    sweep_stale(folder, once=True)
+    fd, path = tempfile.mkstemp(prefix=tmp_prefix() + "frames-", suffix=".u8", dir=folder)
+    lock = os.fdopen(fd, "r+b")
+    return path, lock, np.memmap(lock, dtype=np.uint8, mode="w+", shape=job.shape)
 
 
-def _take_blocks(job: _Job, frames: np.ndarray, claimed, done, taken, me: int,
+def _take_blocks(job: _Job, frames: np.ndarray, claimed, done, taken, me: int, lock: IO[bytes],
                  tick: Callable[[], None] | None = None) -> None:
     """Render blocks of frames until none is left: ``claimed`` is the next unclaimed frame,
-    ``done[me]`` and ``taken[me]`` this process's frames and blocks (all shared)."""
+    ``done[me]`` and ``taken[me]`` this process's frames and blocks (all shared), claimed
+    under ``lock`` (:func:`_claiming`)."""
     n = len(job.times)
     with FrameRenderer(job.run, job.size, job.camera_name, job.extras) as fr:
         while True:
-            with claimed.get_lock():
+            with _claiming(lock):
                 start = claimed.value
                 claimed.value = start + BLOCK
                 if start < n:
@@ -472,17 +532,22 @@ def _take_blocks(job: _Job, frames: np.ndarray, claimed, done, taken, me: int,
                     tick()
 
 
-def _worker(tasks, claimed, done, taken, mapped, me: int, errors) -> None:
+def _worker(link: Connection, claimed, done, taken, mapped, me: int, parent: int) -> None:
     """A worker process: waits for its video, then renders blocks of it with its own OpenGL
-    context into the shared frames file."""
+    context into the shared frames file; an error goes back over ``link`` in one line."""
+    _die_with(parent)
     try:
-        job, path = tasks.get()
-        frames = np.memmap(path, dtype=np.uint8, mode="r+", shape=job.shape)
-        mapped[me] = 1
-        _take_blocks(job, frames, claimed, done, taken, me)
-        frames.flush()
+        job, path = link.recv()
+    except EOFError:  # the video was done without this worker
+        return
+    try:
+        with open(path, "r+b") as lock:
+            frames = np.memmap(lock, dtype=np.uint8, mode="r+", shape=job.shape)
+            mapped[me] = 1
+            _take_blocks(job, frames, claimed, done, taken, me, lock)
+            frames.flush()
     except Exception as exc:  # noqa: BLE001 (reported by the parent in one line)
-        errors.put(f"{type(exc).__name__}: {exc}")
+        _send(link, f"{type(exc).__name__}: {exc}")
         raise SystemExit(1) from None
 
 
@@ -492,18 +557,31 @@ def _worker(tasks, claimed, done, taken, mapped, me: int, errors) -> None:
 H264_ARGS = ("-preset", "veryfast", "-x264-params", "subme=1")
 
 
+def check_frames_dir(path: str | Path, what: str = "--out (--frames)") -> Path:
+    """A folder for a render's frames: new, empty, or one a render made (cervixmj's, and
+    holding nothing but frames, which the new render replaces whole)."""
+    out = check_out_dir(path, what, legacy=())
+    if out.is_dir():
+        other = sorted(e.name for e in out.iterdir()
+                       if e.name != MARKER and not (e.name.startswith("frame_") and e.suffix == ".png"))
+        if other:
+            raise ParameterError(f"{what} {str(path)!r}: holds {other[0]!r}, which is not a frame; "
+                                 "use a new or empty folder (a previous render's frames are replaced)")
+    return out
+
+
 def write(frames: np.ndarray, out: str | Path, fmt: str, fps: int) -> Path:
-    """MP4 (H.264) or GIF with mediapy, or a folder of PNGs; written under a temporary name
-    and renamed, so a failed encode leaves nothing half-written."""
+    """MP4 (H.264) or GIF with mediapy, or a folder of PNGs (replacing a previous render's
+    whole, :func:`outputs.atomic_dir`); written under a temporary name and renamed, so a
+    failed encode or a kill leaves the old output or the new one, never a mix."""
     import mediapy
 
     out = Path(out)
     if fmt == "frames":
-        out.mkdir(parents=True, exist_ok=True)
-        for old in out.glob("frame_*.png"):  # a previous render's frames would mix in
-            old.unlink()
-        for n, frame in enumerate(frames):
-            mediapy.write_image(out / f"frame_{n:05d}.png", frame)
+        check_frames_dir(out)
+        with atomic_dir(out) as new:
+            for n, frame in enumerate(frames):
+                mediapy.write_image(new / f"frame_{n:05d}.png", frame)
         return out
     import imageio_ffmpeg
 

@@ -1,5 +1,12 @@
 """Off-screen videos with MuJoCo's Renderer (Mesa's software EGL here), decoded back."""
 
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
 import mediapy
 import mujoco
 import numpy as np
@@ -104,12 +111,37 @@ def test_gif_and_frames_outputs(tmp_path):
 
 
 @pytest.mark.parametrize("args", [["--size", "100"], ["--size", "321x240"], ["--fps", "0"],
-                                  ["--seconds", "-1"], ["--workers", "0"], ["--workers", "65"]])
+                                  ["--seconds", "-1"], ["--workers", "0"], ["--workers", "65"],
+                                  # below the smallest size whose gauge and inset fit
+                                  ["--size", "16x16"], ["--size", "32x32"], ["--size", "16x2160"],
+                                  ["--size", "62x48"], ["--size", "64x46"], ["--size", "3842x720"],
+                                  # digits other than 0-9 (int() reads them), Python's underscores
+                                  ["--size", "\uff11\uff16x16"], ["--size", "1_280x720"]])
 def test_bad_video_options_exit_2(tmp_path, capsys, args):
     out = tmp_path / "x.mp4"
     assert main(["render", "--out", str(out), *args]) == 2
-    assert capsys.readouterr().err.startswith("cervixmj: error: --")
+    err = capsys.readouterr().err
+    assert err.startswith(f"cervixmj: error: {args[0]} ") and err.count("\n") == 1, err
     assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def short_runs():
+    return {m: simulate(Induction(defaults(m).replace(max_time_h=0.5), "pin", m))
+            for m in ("quarter", "full")}
+
+
+@pytest.mark.parametrize("size", [render.MIN_SIZE, (render.MIN_SIZE[0], render.MAX_SIZE[1]),
+                                  (render.MAX_SIZE[0], render.MIN_SIZE[1]), render.MAX_SIZE])
+def test_the_corners_of_the_accepted_sizes_render(short_runs, size):
+    """Every size --size accepts renders, read-out, labels, gauge and inset included (the
+    layout's only limits are at the smallest width and height)."""
+    cameras = render.CAMERAS if size != render.MAX_SIZE else ("sagittal",)  # (4K: 30 MB a frame)
+    for run in short_runs.values():
+        for camera in cameras:
+            with render.FrameRenderer(run, size, camera, render.Extras()) as fr:
+                frame = fr.render(float(run["time_s"][-1]) / 2)
+            assert frame.shape == (size[1], size[0], 3) and frame.std() > 5
 
 
 def test_render_a_saved_run_equals_rendering_it_fresh(tmp_path):
@@ -310,3 +342,67 @@ def test_a_worker_that_died_is_reported_not_waited_on(induction):
         workers.procs[0].join()
         with pytest.raises(render.RenderError, match="render worker failed"):
             workers.render(job, None)
+
+
+def test_frames_go_only_into_a_folder_a_render_made(tmp_path, capsys):
+    """A folder of someone's own frame_*.png (not cervixmj's), or a run folder, is refused
+    before any work: a render replaces every frame of the folder it writes."""
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "frame_00000.png").write_bytes(b"my own picture")
+    run = tmp_path / "run"
+    assert main(["simulate", "--set", "max_time_h=0.2", "--out", str(run)]) == 0
+    capsys.readouterr()
+    for folder, says in ((mine, "is not a folder cervixmj made"), (run, "which is not a frame")):
+        before = {p.name: p.read_bytes() for p in folder.iterdir()}
+        assert main(["render", "--model", "quarter", "--frames", "--size", "64x48", "--seconds", "1",
+                     "--fps", "2", "--set", "max_time_h=0.2", "--out", str(folder)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and says in err, err
+        assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+
+
+def test_a_render_killed_while_it_writes_its_frames_leaves_the_old_ones_whole(tmp_path):
+    """The frames are written into a hidden sibling folder that then takes the old one's
+    place in one step: kill -9 while the PNGs are written leaves the previous render's
+    frames, all of them; the next render removes what the killed one left."""
+    folder = tmp_path / "frames"
+    argv = ["render", "--model", "quarter", "--frames", "--size", "160x120", "--workers", "1",
+            "--set", "max_time_h=0.3", "--out", str(folder)]
+    assert main([*argv, "--seconds", "2", "--fps", "3"]) == 0
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    assert len(before) == 7  # six frames and the marker
+    proc = subprocess.Popen([sys.executable, "-m", "cervixmj.cli", *argv, "--seconds", "10", "--fps",
+                             "30"], stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not [n for n in os.listdir(tmp_path) if n.startswith(".cervixmj-")]:
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.002)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert [n for n in os.listdir(tmp_path) if n.startswith(f".cervixmj-{proc.pid}-")]
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+    assert main([*argv, "--seconds", "1", "--fps", "3"]) == 0
+    assert os.listdir(tmp_path) == ["frames"]
+    assert sorted(p.name for p in folder.iterdir()) == [".cervixmj", *(f"frame_{n:05d}.png"
+                                                                       for n in range(3))]
+
+
+def test_a_frames_file_that_a_killed_render_left_in_shared_memory_is_removed(tmp_path):
+    """The shared frames array is a file named with its render's pid: one that a render
+    killed before unlinking it left is removed by the next render with workers."""
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    shm = Path("/dev/shm") if os.path.isdir("/dev/shm") else Path(tempfile.gettempdir())
+    left = shm / f".cervixmj-{gone.pid}-frames-abcdefgh.u8"
+    left.write_bytes(bytes(4096))
+    try:
+        subprocess.run([sys.executable, "-m", "cervixmj.cli", "render", "--model", "quarter",
+                        "--frames", "--size", "64x48", "--seconds", "10", "--fps", "20", "--workers",
+                        "2", "--set", "max_time_h=0.3", "--out", str(tmp_path / "f")],
+                       check=True, capture_output=True)
+        assert not left.exists()
+    finally:
+        left.unlink(missing_ok=True)
