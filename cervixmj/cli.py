@@ -2,17 +2,21 @@
 sensitivity | tissue | view | phantom | bench | hil | params``.
 
 Bad input (parameters, files, names) ends with one line on stderr and exit code 2, before
-anything is written.
+anything is written; SIGTERM stops a command as Ctrl-C does (exit 130). An error line is at
+most :data:`ERROR_CHARS` long, however long the value it quotes (:func:`_capped`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
+import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any, TextIO
 
 from cervixmj import devices, laws, variants
 from cervixmj import params as params_mod
@@ -40,11 +44,31 @@ def _add_cluster_args(p: argparse.ArgumentParser) -> None:
                    help="inductions per batch and per Dask task (default 64)")
 
 
+#: An error line quotes what was wrong, which may be any length (a 100,000-character name):
+#: a word longer than WORD_CHARS is cut in its middle, and so is a message longer than
+#: ERROR_CHARS, so that it still begins with what was wrong and ends with what is allowed.
+WORD_CHARS, ERROR_CHARS = 160, 600
+
+
+def _middle_cut(text: str, limit: int) -> str:
+    if len(text) <= limit:
+        return text
+    half = (limit - 5) // 2
+    return f"{text[:half]} ... {text[-half:]}"
+
+
+def _capped(message: object) -> str:
+    """``message`` as one line of at most :data:`ERROR_CHARS` characters, no word in it
+    longer than :data:`WORD_CHARS`."""
+    words = one_line(message).split(" ")
+    return _middle_cut(" ".join(_middle_cut(w, WORD_CHARS) for w in words), ERROR_CHARS)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, with its usage errors as one line (like every other error) and exit 2."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"cervixmj: error: {self.prog}: {one_line(message)} "
+        self.exit(2, f"cervixmj: error: {self.prog}: {_capped(message)} "
                      f"(see {self.prog} --help)\n")
 
 
@@ -444,6 +468,9 @@ def _tissue(args: argparse.Namespace) -> None:
 def _view(args: argparse.Namespace) -> None:
     from cervixmj.viewer.launch import command
 
+    if args.port is not None and not 1 <= args.port <= 65535:
+        raise ParameterError(f"--port {args.port}: must be in [1, 65535] (leave --port out for "
+                             "the first free port from 8080)")
     command(args)
 
 
@@ -496,14 +523,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     args = _parser().parse_args(argv)
     outputs.COMMAND = args.command  # what the marker of an output folder names
+    stdout = sys.stdout
+    sys.stdout = _Named(stdout, STDOUT)
     try:
         check_all(variants.REGISTRY, devices.REGISTRY, laws.REGISTRY)  # a plug-in that failed to load
         COMMANDS[args.command](args)
+        sys.stdout.flush()  # (a full disk under stdout is reported here, not at exit)
     except ParameterError as exc:
-        print(f"cervixmj: error: {one_line(exc)}", file=sys.stderr)
+        print(f"cervixmj: error: {_capped(exc)}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # a failed run or no OpenGL: say why, write nothing more
-        print(f"cervixmj: run failed: {one_line(exc)}", file=sys.stderr)
+        print(f"cervixmj: run failed: {_capped(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         resumable = args.command in ("sweep", "sensitivity", "calibrate")
@@ -514,21 +544,66 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python flushes stdout at exit)
         return 0
     except OSError as exc:  # the disk, not the model: full, removed, read-only
-        print(f"cervixmj: run failed: cannot write {exc.filename or ''}: {exc.strerror or exc}",
+        if exc.filename == STDOUT:  # (so that the exit does not fail on it again)
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python flushes stdout at exit)
+        where = f" {exc.filename}" if exc.filename else ""
+        print(_capped(f"cervixmj: run failed: cannot write{where}: {exc.strerror or exc}"),
               file=sys.stderr)
         return 1
     except Exception as exc:
         if os.environ.get("CERVIXMJ_DEBUG"):
             raise
-        print(f"cervixmj: internal error: {type(exc).__name__}: {one_line(exc)} "
+        print(f"cervixmj: internal error: {type(exc).__name__}: {_capped(exc)} "
               "(a bug: please report it; CERVIXMJ_DEBUG=1 shows the traceback)", file=sys.stderr)
         return 1
+    finally:
+        if isinstance(sys.stdout, _Named):  # (not where a closed pipe put /dev/null instead)
+            sys.stdout = stdout
     return 0
 
 
+STDOUT = "standard output"
+
+
+class _Named:
+    """A stream whose failed writes name it: an OSError of a plain write names no file, so
+    that a full disk under ``> file`` read "cannot write : No space left on device"."""
+
+    def __init__(self, stream: TextIO, name: str):
+        self._stream, self._name = stream, name
+
+    def write(self, text: str) -> int:
+        with self._naming():
+            return self._stream.write(text)
+
+    def flush(self) -> None:
+        with self._naming():
+            self._stream.flush()
+
+    @contextlib.contextmanager
+    def _naming(self) -> Iterator[None]:
+        try:
+            yield
+        except OSError as exc:
+            if exc.filename is None:
+                exc.filename = self._name
+            raise
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+def _terminated(signum: int, frame: object) -> None:
+    """SIGTERM (``kill``, a batch system's stop) ends a command as Ctrl-C does: whole files
+    kept, nothing half-written, one line, exit 130."""
+    raise KeyboardInterrupt
+
+
 def console() -> None:
-    """The `cervixmj` command. After Ctrl-C the process ends at once: MuJoCo's batch thread
-    pool, torn down while a step was interrupted, can abort the interpreter's own exit."""
+    """The `cervixmj` command. After Ctrl-C (or SIGTERM) the process ends at once: MuJoCo's
+    batch thread pool, torn down while a step was interrupted, can abort the interpreter's
+    own exit."""
+    signal.signal(signal.SIGTERM, _terminated)
     code = main()
     if code == 130:
         sys.stdout.flush()

@@ -1,0 +1,60 @@
+"""The CLI's error lines: each names what failed, and none is longer than a terminal can
+show (docs/failures.md)."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from cervixmj.cli import ERROR_CHARS, main
+
+
+def error_line(capsys, argv) -> str:
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's usage errors
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    return err.strip()
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+@pytest.mark.parametrize("argv", [["simulate", "--set", "max_time_h=0.2", "--out", "run"], ["params"]])
+def test_a_full_standard_output_is_named(tmp_path, argv):
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([sys.executable, "-m", "cervixmj.cli", *argv], stdout=full,
+                              stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    assert proc.returncode == 1
+    assert proc.stderr.splitlines()[-1] == ("cervixmj: run failed: cannot write standard output: "
+                                            "No space left on device"), proc.stderr
+    assert "Exception ignored" not in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("port", ["0", "-1", "65536"])
+def test_view_refuses_a_port_outside_1_to_65535(port):
+    """(Run apart, so that a viewer started after all cannot hold the suite up.)"""
+    proc = subprocess.run([sys.executable, "-m", "cervixmj.cli", "view", "--port", port],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr == (
+        f"cervixmj: error: --port {port}: must be in [1, 65535] (leave --port out for the first "
+        "free port from 8080)\n")
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--set", "x" * 100_000 + "=1", "--out", "o"],  # an unknown name
+    ["simulate", "--set", "pin_gain=" + "z" * 100_000, "--out", "o"],  # not a number
+    ["simulate", "--model", "m" * 100_000, "--out", "o"],  # argparse's own message
+    ["simulate", "--set", "pin_gain=" + " y" * 50_000, "--out", "o"],  # many short words
+    ["render", "--size", "1" * 100_000, "--out", "x.mp4"],
+])
+def test_an_error_line_quoting_a_huge_value_is_cut_short(tmp_path, capsys, monkeypatch, argv):
+    """A line quotes what was wrong, cut in its middle: it still says which parameter or
+    option (its start) and what it must be (its end)."""
+    monkeypatch.chdir(tmp_path)
+    line = error_line(capsys, argv)
+    assert line.startswith("cervixmj: error: ") and len(line) <= ERROR_CHARS + len("cervixmj: error: ")
+    assert " ... " in line
+    assert not os.listdir(tmp_path)
