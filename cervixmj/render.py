@@ -475,7 +475,9 @@ def _claiming(lock: IO[bytes]) -> Iterator[None]:
 def _die_with(parent: int) -> None:
     """Have Linux kill this process when ``parent`` (the process that started it) ends,
     however it ends (kill -9 leaves it no time to end its workers); end now if it already
-    has. (Elsewhere a worker outlives a killed parent until its video is done.)"""
+    has. (Linux sends the signal when the parent's thread that started the worker ends: a
+    Workers pool is started and used in one thread. Elsewhere a worker outlives a killed
+    parent until its video is done.)"""
     if sys.platform.startswith("linux"):
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
     if os.getppid() != parent:
