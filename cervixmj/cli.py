@@ -2,16 +2,21 @@
 sensitivity | tissue | view | phantom | bench | hil | params``.
 
 Bad input (parameters, files, names) ends with one line on stderr and exit code 2, before
-anything is written.
+anything is written; SIGTERM stops a command as Ctrl-C does (exit 130). An error line is at
+most :data:`ERROR_CHARS` long, however long the value it quotes (:func:`_capped`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import re
+import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any, TextIO
 
 from cervixmj import devices, laws, variants
 from cervixmj import params as params_mod
@@ -39,11 +44,31 @@ def _add_cluster_args(p: argparse.ArgumentParser) -> None:
                    help="inductions per batch and per Dask task (default 64)")
 
 
+#: An error line quotes what was wrong, which may be any length (a 100,000-character name):
+#: a word longer than WORD_CHARS is cut in its middle, and so is a message longer than
+#: ERROR_CHARS, so that it still begins with what was wrong and ends with what is allowed.
+WORD_CHARS, ERROR_CHARS = 160, 600
+
+
+def _middle_cut(text: str, limit: int) -> str:
+    if len(text) <= limit:
+        return text
+    half = (limit - 5) // 2
+    return f"{text[:half]} ... {text[-half:]}"
+
+
+def _capped(message: object) -> str:
+    """``message`` as one line of at most :data:`ERROR_CHARS` characters, no word in it
+    longer than :data:`WORD_CHARS`."""
+    words = one_line(message).split(" ")
+    return _middle_cut(" ".join(_middle_cut(w, WORD_CHARS) for w in words), ERROR_CHARS)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, with its usage errors as one line (like every other error) and exit 2."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"cervixmj: error: {self.prog}: {one_line(message)} "
+        self.exit(2, f"cervixmj: error: {self.prog}: {_capped(message)} "
                      f"(see {self.prog} --help)\n")
 
 
@@ -240,7 +265,7 @@ def _reproduce(args: argparse.Namespace, induction: Induction) -> None:
     from cervixmj.outputs import check_out_dir, check_run_dir
     from cervixmj.reproduce import reproduce
 
-    out = check_out_dir(args.out)
+    out = check_out_dir(args.out, legacy=())
     for scenario in scenarios:
         check_run_dir(out / scenario)
         check_run_dir(out / f"{scenario}_reference")
@@ -261,7 +286,7 @@ def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
     from cervixmj import balloons
     from cervixmj.outputs import check_out_dir
 
-    check_out_dir(args.out)
+    check_out_dir(args.out, legacy=())
     geometries, traction_kg, tissue_laws = balloons.plan(raw_config)
     raw_config = {k: v for k, v in raw_config.items() if k != "balloons"}
     base = Induction.of(variants.WHOLE_MODEL, args.scenario, args.assign, raw_config)
@@ -284,12 +309,17 @@ def _balloons(args: argparse.Namespace, raw_config: dict) -> None:
 
 def _video_options(args: argparse.Namespace) -> tuple[int, int]:
     """Check --size/--seconds/--fps/--workers before anything runs; (width, height)."""
-    try:
-        width, height = (int(v) for v in args.size.lower().split("x"))
-    except ValueError:
-        raise ParameterError(f"--size {args.size!r}: expected WIDTHxHEIGHT, e.g. 1280x720") from None
-    if not (16 <= width <= 3840 and 16 <= height <= 2160) or width % 2 or height % 2:
-        raise ParameterError(f"--size {args.size!r}: width and height must be even, 16-3840 x 16-2160")
+    from cervixmj.render import MAX_SIZE, MIN_SIZE
+
+    size = re.fullmatch(r"([0-9]{1,6})[xX]([0-9]{1,6})", args.size)
+    if size is None:
+        raise ParameterError(f"--size {args.size!r}: expected WIDTHxHEIGHT in the digits 0-9, "
+                             "e.g. 1280x720")
+    width, height = int(size[1]), int(size[2])
+    if not (MIN_SIZE[0] <= width <= MAX_SIZE[0] and MIN_SIZE[1] <= height <= MAX_SIZE[1]) \
+            or width % 2 or height % 2:
+        raise ParameterError(f"--size {args.size!r}: width and height must be even, "
+                             f"{MIN_SIZE[0]}-{MAX_SIZE[0]} x {MIN_SIZE[1]}-{MAX_SIZE[1]}")
     if not (0.0 < args.seconds <= 600.0):
         raise ParameterError(f"--seconds {args.seconds:g}: must be in (0, 600]")
     if not (1 <= args.fps <= 120):
@@ -301,13 +331,13 @@ def _video_options(args: argparse.Namespace) -> tuple[int, int]:
 
 def _render(args: argparse.Namespace) -> None:
     from cervixmj import render
-    from cervixmj.outputs import check_out_dir, check_out_file
+    from cervixmj.outputs import check_out_file
     from cervixmj.simulation import simulate
 
     size = _video_options(args)
     fmt = "gif" if args.gif else "frames" if args.frames else "mp4"
     if fmt == "frames":
-        check_out_dir(args.out, "--out (--frames)")
+        render.check_frames_dir(args.out)
     else:
         check_out_file(args.out, (f".{fmt}",))
     traj = induction = None
@@ -364,11 +394,11 @@ def _cluster_kwargs(args: argparse.Namespace) -> dict:
 
 def _sweep(args: argparse.Namespace) -> None:
     from cervixmj import sweep
-    from cervixmj.outputs import check_out_dir
+    from cervixmj.outputs import check_out_dir, claimed
 
     cfg = params_mod.read_toml(args.config)
     kwargs = _cluster_kwargs(args)
-    check_out_dir(args.out)
+    check_out_dir(args.out, legacy=("plan.json",))  # (a sweep begun before the marker)
     if args.check:
         bad = sweep.check(cfg, args.out)
         print(f"ok: the sweep file is valid; {bad[0]} points, {len(bad[1])} of them with bad "
@@ -376,7 +406,7 @@ def _sweep(args: argparse.Namespace) -> None:
         for line in bad[1][:10]:
             print(f"  {line}")
         return
-    with Progress("sweep", None, "inductions") as bar:
+    with claimed(args.out), Progress("sweep", None, "inductions") as bar:
         table = sweep.run(cfg, args.out, progress=bar, **kwargs)
     ok = sum(s == "ok" for s in table.column("status").to_pylist())
     print(f"{table.num_rows} inductions ({ok} ok, {table.num_rows - ok} failed) -> "
@@ -385,12 +415,12 @@ def _sweep(args: argparse.Namespace) -> None:
 
 def _sensitivity(args: argparse.Namespace) -> None:
     from cervixmj import sensitivity
-    from cervixmj.outputs import check_out_dir
+    from cervixmj.outputs import check_out_dir, claimed
 
     cfg = params_mod.read_toml(args.config)
     kwargs = _cluster_kwargs(args)
-    check_out_dir(args.out)
-    with Progress("sensitivity", None, "inductions") as bar:
+    check_out_dir(args.out, legacy=("sweep/plan.json",))
+    with claimed(args.out), Progress("sensitivity", None, "inductions") as bar:
         md = sensitivity.run(cfg, args.out, progress=bar, **kwargs)
     print(md)
     print(f"indices, bar chart and the underlying sweep in {Path(args.out)}/")
@@ -398,19 +428,19 @@ def _sensitivity(args: argparse.Namespace) -> None:
 
 def _calibrate(args: argparse.Namespace) -> None:
     from cervixmj import calibrate
-    from cervixmj.outputs import check_out_dir
+    from cervixmj.outputs import check_out_dir, claimed
 
     cfg = params_mod.read_toml(args.config)
     if args.workers is not None and not 1 <= args.workers <= 64:
         raise ParameterError(f"--workers {args.workers}: must be in [1, 64]")
-    check_out_dir(args.out)
+    check_out_dir(args.out, legacy=("evaluations.json",))
     plan = calibrate.plan_from_config(cfg)  # every name, bound and target checked before anything runs
     if args.check:
         calibrate.Evaluations(plan, Path(args.out))  # a folder it may write or resume
         print(f"ok: the calibration file is valid; {len(plan.fit)} parameters, {len(plan.runs)} runs, "
               f"{len(plan.targets)} targets, at most {plan.max_evaluations} evaluations")
         return
-    with Progress("calibrate", None, "inductions") as bar:
+    with claimed(args.out), Progress("calibrate", None, "inductions") as bar:
         summary = calibrate.fit(plan, args.out, workers=args.workers, progress=bar)
     for name, value in summary["fitted"].items():
         print(f"{name} = {value:.6g}")
@@ -438,6 +468,9 @@ def _tissue(args: argparse.Namespace) -> None:
 def _view(args: argparse.Namespace) -> None:
     from cervixmj.viewer.launch import command
 
+    if args.port is not None and not 1 <= args.port <= 65535:
+        raise ParameterError(f"--port {args.port}: must be in [1, 65535] (leave --port out for "
+                             "the first free port from 8080)")
     command(args)
 
 
@@ -486,15 +519,21 @@ COMMANDS = {"simulate": _simulate_command, "reproduce": _reproduce_command,
 def main(argv: Sequence[str] | None = None) -> int:
     """Exit codes (docs/failures.md): 0 done, 1 the run failed, 2 bad input (nothing
     written), 130 interrupted."""
+    from cervixmj import outputs
+
     args = _parser().parse_args(argv)
+    outputs.COMMAND = args.command  # what the marker of an output folder names
+    stdout = sys.stdout
+    sys.stdout = _Named(stdout, STDOUT)
     try:
         check_all(variants.REGISTRY, devices.REGISTRY, laws.REGISTRY)  # a plug-in that failed to load
         COMMANDS[args.command](args)
+        sys.stdout.flush()  # (a full disk under stdout is reported here, not at exit)
     except ParameterError as exc:
-        print(f"cervixmj: error: {one_line(exc)}", file=sys.stderr)
+        print(f"cervixmj: error: {_capped(exc)}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # a failed run or no OpenGL: say why, write nothing more
-        print(f"cervixmj: run failed: {one_line(exc)}", file=sys.stderr)
+        print(f"cervixmj: run failed: {_capped(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         resumable = args.command in ("sweep", "sensitivity", "calibrate")
@@ -505,21 +544,66 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python flushes stdout at exit)
         return 0
     except OSError as exc:  # the disk, not the model: full, removed, read-only
-        print(f"cervixmj: run failed: cannot write {exc.filename or ''}: {exc.strerror or exc}",
+        if exc.filename == STDOUT:  # (so that the exit does not fail on it again)
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python flushes stdout at exit)
+        where = f" {exc.filename}" if exc.filename else ""
+        print(_capped(f"cervixmj: run failed: cannot write{where}: {exc.strerror or exc}"),
               file=sys.stderr)
         return 1
     except Exception as exc:
         if os.environ.get("CERVIXMJ_DEBUG"):
             raise
-        print(f"cervixmj: internal error: {type(exc).__name__}: {one_line(exc)} "
+        print(f"cervixmj: internal error: {type(exc).__name__}: {_capped(exc)} "
               "(a bug: please report it; CERVIXMJ_DEBUG=1 shows the traceback)", file=sys.stderr)
         return 1
+    finally:
+        if isinstance(sys.stdout, _Named):  # (not where a closed pipe put /dev/null instead)
+            sys.stdout = stdout
     return 0
 
 
+STDOUT = "standard output"
+
+
+class _Named:
+    """A stream whose failed writes name it: an OSError of a plain write names no file, so
+    that a full disk under ``> file`` read "cannot write : No space left on device"."""
+
+    def __init__(self, stream: TextIO, name: str):
+        self._stream, self._name = stream, name
+
+    def write(self, text: str) -> int:
+        with self._naming():
+            return self._stream.write(text)
+
+    def flush(self) -> None:
+        with self._naming():
+            self._stream.flush()
+
+    @contextlib.contextmanager
+    def _naming(self) -> Iterator[None]:
+        try:
+            yield
+        except OSError as exc:
+            if exc.filename is None:
+                exc.filename = self._name
+            raise
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+def _terminated(signum: int, frame: object) -> None:
+    """SIGTERM (``kill``, a batch system's stop) ends a command as Ctrl-C does: whole files
+    kept, nothing half-written, one line, exit 130."""
+    raise KeyboardInterrupt
+
+
 def console() -> None:
-    """The `cervixmj` command. After Ctrl-C the process ends at once: MuJoCo's batch thread
-    pool, torn down while a step was interrupted, can abort the interpreter's own exit."""
+    """The `cervixmj` command. After Ctrl-C (or SIGTERM) the process ends at once: MuJoCo's
+    batch thread pool, torn down while a step was interrupted, can abort the interpreter's
+    own exit."""
+    signal.signal(signal.SIGTERM, _terminated)
     code = main()
     if code == 130:
         sys.stdout.flush()
