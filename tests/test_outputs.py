@@ -257,7 +257,7 @@ TAMPERED = {  # (run, damage, what the one line must say)
     "an unknown parameter": ("short", _summary(lambda s: s["params"].update(params_wall5=5)),
                              "summary.json params: unknown parameter 'params_wall5'"),
     "the wall thickness edited": ("short", _summary(lambda s: s["params"].update(wall_thickness_cm=5.0)),
-                                  "closure_error_cm = 2.7"),
+                                  "effacement_cm = 0.0246166, but joint_positions.csv gives"),
     "the initial opening edited": ("short", _summary(lambda s: s["params"].update(initial_opening_cm=1.0)),
                                    "trajectory.csv row 1 (t = 0 s): dilation_cm = 0, but joint_positions.csv "
                                    "gives 2"),

@@ -12,6 +12,7 @@ import time
 import mujoco
 import numpy as np
 
+from cervixmj import kinematics
 from cervixmj.drawing import hours_minutes
 from cervixmj.engine import Single
 from cervixmj.induction import Induction
@@ -98,7 +99,11 @@ class Live:
 
     def _append(self, row: np.ndarray) -> None:
         b = self.layout.blocks
-        self.history.append(float(row[0]), row[b["qpos"]], self._columns @ row + self._offset)
+        values = self._columns @ row + self._offset
+        theta = row[b["qpos"]][self.layout.qadr[:, 0]]  # the arms' R1, as simulation.sampled
+        values[COLUMNS.index("effacement_cm")] = (100.0 * kinematics.effacement(
+            theta[None], self.params.wall_thickness_m)).mean(axis=1)[0]
+        self.history.append(float(row[0]), row[b["qpos"]], values)
 
     def advance(self, until_s: float, budget_s: float) -> None:
         """Step until the run reaches ``until_s``, ends, or ``budget_s`` of wall time is
@@ -122,7 +127,8 @@ class Live:
 def _column_map(layout: Layout, p: Params) -> tuple[np.ndarray, np.ndarray]:
     """:data:`COLUMNS` of a loop log row as ``matrix @ row + offset``: each is a mean over
     the arms, scaled as ``simulation.finish`` writes trajectory.csv (dilation: twice the
-    opening radius in cm; rates: of the diameter)."""
+    opening radius in cm; rates: of the diameter); all but the effacement, l sin(theta),
+    which ``Live._append`` computes."""
     b, n = layout.blocks, layout.n_arms
     qpos0 = b["qpos"].start
     matrix = np.zeros((len(COLUMNS), layout.width))
@@ -131,8 +137,8 @@ def _column_map(layout: Layout, p: Params) -> tuple[np.ndarray, np.ndarray]:
         if name == "dilation_cm":
             matrix[k, qpos0 + layout.qadr[:, 1]] = 200.0 / n
             offset[k] = 200.0 * p.initial_opening_m
-        elif name == "effacement_cm":
-            matrix[k, qpos0 + layout.qadr[:, 2]] = 100.0 / n
+        elif name == "effacement_cm":  # l sin(theta), not linear in the row: Live._append
+            continue
         else:
             block, scale = {"dilation_rate_cm_per_h": ("rate", 2.0 / n),
                             "desired_rate_cm_per_h": ("desired", 2.0),
