@@ -213,7 +213,10 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     raw = raw.strip()
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+    except ValueError as exc:  # (TOMLDecodeError is one) Python's 4,300-digit limit on ints
+        if not isinstance(exc, tomllib.TOMLDecodeError):
+            raise ParameterError(f"parameter {one_line(name, 80)} = {raw[:8]}... ({len(raw)} "
+                                 "characters): too long for a number") from None
         if raw.lower() in ("nan", "inf", "+inf", "-inf"):
             value = float(raw)
         else:
@@ -233,6 +236,8 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{what} is not valid TOML: {exc}") from None
+    except ValueError as exc:  # an integer beyond Python's 4,300-digit limit
+        raise ParameterError(f"{what}: {one_line(exc, 120)}") from None
     except RecursionError:  # tomllib recurses into nested arrays and inline tables
         raise ParameterError(f"{what} nests arrays or tables too deeply") from None
 

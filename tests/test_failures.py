@@ -475,6 +475,21 @@ def test_input_files_that_are_not_regular_files_or_nest_too_deep_are_refused(tmp
     assert not (tmp_path / "o").exists()
 
 
+def test_a_number_of_more_digits_than_python_reads_is_refused(tmp_path, capsys):
+    """--set pin_gain=<5,000 digits> (and the same in a TOML file) was an internal error:
+    Python's 4,300-digit limit on integer strings; a 300-byte --config name says it cannot
+    be read (exit 2)."""
+    out = ["--out", str(tmp_path / "o")]
+    err = one_line_error(capsys, 2, ["simulate", "--check", "--set", "pin_gain=" + "1" * 5000, *out])
+    assert "parameter pin_gain = 11111111... (5000 characters): too long for a number" in err
+    cfg = tmp_path / "big.toml"
+    cfg.write_text("pin_gain = " + "1" * 5000 + "\n")
+    err = one_line_error(capsys, 2, ["simulate", "--check", "--config", str(cfg), *out])
+    assert "Exceeds the limit" in err
+    long_name = str(tmp_path / ("a" * 300 + ".toml"))
+    assert "cannot be read" in one_line_error(capsys, 2, ["simulate", "--check", "--config", long_name, *out])
+
+
 def test_a_toml_file_may_start_with_a_byte_order_mark(tmp_path, capsys):
     """Schedule CSVs took a UTF-8 BOM and TOML files were refused as "Invalid statement"."""
     cfg = tmp_path / "bom.toml"

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from cervixmj.induction import Induction
-from cervixmj.outputs import RUN_FILES, TMP_PREFIX, check_out_dir, write_run, write_table
+from cervixmj.outputs import RUN_FILES, check_out_dir, tmp_prefix, write_run, write_table
 from cervixmj.parameter import ParameterError
 from cervixmj.params import Params
 from cervixmj.phantom import motors, scaling, sizing
@@ -151,7 +151,7 @@ def write(run: PhantomRun, out_dir: str | Path, extra: Callable[[Path], None] | 
     written whole beside the old one and swapped in."""
     out = check_phantom_dir(out_dir).resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(dir=out.parent, prefix=TMP_PREFIX))
+    work = Path(tempfile.mkdtemp(dir=out.parent, prefix=tmp_prefix()))
     try:
         new = write_run(run.trajectory, work / "run")  # a new folder, the usual permissions
         lines = motors.header(run.series(), f"{out.name}/trajectory.csv ({run.describe()}; its "
