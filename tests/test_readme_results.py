@@ -142,3 +142,25 @@ def test_the_readme_says_what_a_schedule_runs_desired_rate_holds(tmp_path):
     column = lines[0].split(",").index("desired_rate_cm_per_h")
     assert {row.split(",")[column] for row in lines[1:]} == {"nan"}
     assert "`nan` in every row under the `schedule`" in " ".join((ROOT / "README.md").read_text().split())
+
+
+def test_every_test_docs_failures_md_names_exists():
+    """docs/failures.md lists each guard with its test: each named test is in its file."""
+    import re
+
+    text = (ROOT / "docs" / "failures.md").read_text()
+    named = 0
+    for path, rest in re.findall(r"`(tests/test_\w+\.py)((?:::\w+)?)`", text):
+        assert (ROOT / path).exists(), path
+        if rest:
+            assert f"def {rest[2:]}(" in (ROOT / path).read_text(), path + rest
+            named += 1
+    last = None  # "`::name`" continues the file named before it
+    for token in re.findall(r"`(tests/test_\w+\.py)(?:::\w+)?`|`::(\w+)`", text):
+        file, name = token
+        if file:
+            last = file
+        elif last is not None:
+            assert f"def {name}(" in (ROOT / last).read_text(), f"{last}::{name}"
+            named += 1
+    assert named >= 30
