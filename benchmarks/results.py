@@ -49,7 +49,7 @@ DOCUMENTS = ("README.md", "docs/*.md")
 CORE = ("mujoco", "numpy", "scipy")
 #: the packages the README names (versions.md), in this order
 NAMED = ("mujoco", "numpy", "scipy", "SALib", "pyarrow", "dask", "matplotlib", "mediapy",
-         "imageio-ffmpeg", "PyOpenGL", "rerun-sdk")
+         "imageio-ffmpeg", "PyOpenGL", "rerun-sdk", "msgspec")
 BLOCK = re.compile(r"<!-- results:([\w.-]+) -->\n(.*?)<!-- /results -->", re.S)
 #: outputs of make results that do not make the tree dirty
 OUTPUTS = ("docs/results", *DOCUMENTS)

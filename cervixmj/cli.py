@@ -64,6 +64,21 @@ def _capped(message: object) -> str:
     return _middle_cut(" ".join(_middle_cut(w, WORD_CHARS) for w in words), ERROR_CHARS)
 
 
+def _versions() -> str:
+    """cervixmj's version and the engine's and recorder's it runs on: what a bug report needs."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    import cervixmj
+
+    def of(name: str) -> str:
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return "not installed"
+
+    return f"cervixmj {cervixmj.__version__} (mujoco {of('mujoco')}, rerun-sdk {of('rerun-sdk')})"
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, with its usage errors as one line (like every other error) and exit 2."""
 
@@ -74,6 +89,8 @@ class _Parser(argparse.ArgumentParser):
 
 def _parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="cervixmj", description=__doc__.splitlines()[0])
+    ap.add_argument("--version", action="version", version=_versions(),
+                    help="print cervixmj's version and those of MuJoCo and rerun, and exit")
     sub = ap.add_subparsers(dest="command", required=True)
 
     sim = sub.add_parser("simulate", help="run one induction, write trajectory.csv + summary.json")

@@ -58,3 +58,26 @@ def test_an_error_line_quoting_a_huge_value_is_cut_short(tmp_path, capsys, monke
     assert line.startswith("cervixmj: error: ") and len(line) <= ERROR_CHARS + len("cervixmj: error: ")
     assert " ... " in line
     assert not os.listdir(tmp_path)
+
+
+def test_python_dash_m_is_the_command_and_version_names_the_engine(tmp_path):
+    """`python -m cervixmj` works as the console script; `--version` names cervixmj's
+    version and the MuJoCo and rerun it runs on (what a bug report needs)."""
+    import importlib.metadata
+    import shutil
+    from pathlib import Path
+
+    import mujoco
+
+    import cervixmj
+
+    script = shutil.which("cervixmj", path=str(Path(sys.executable).parent))
+    outs = [subprocess.run(argv, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+            for argv in ([sys.executable, "-m", "cervixmj", "--version"], [script, "--version"])]
+    assert [o.returncode for o in outs] == [0, 0] and outs[0].stdout == outs[1].stdout
+    assert outs[0].stdout.strip() == (f"cervixmj {cervixmj.__version__} (mujoco {mujoco.__version__}, "
+                                      f"rerun-sdk {importlib.metadata.version('rerun-sdk')})")
+    bad = subprocess.run([sys.executable, "-m", "cervixmj", "simulate", "--set", "pin_gain=-1",
+                          "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=60,
+                         cwd=tmp_path)
+    assert bad.returncode == 2 and bad.stderr.startswith("cervixmj: error: parameter pin_gain = -1")
