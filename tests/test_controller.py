@@ -4,57 +4,13 @@ implicit evaluation used by cervixmj is stable at every timestep we ship or test
 import mujoco
 import numpy as np
 import pytest
+from conftest import Quarter
 
-from cervixmj import control, simulate, variants
-from cervixmj.engine import Single, Springs
+from cervixmj import control, simulate
 from cervixmj.induction import Induction
 from cervixmj.laws import Observation, rate_feedback
 from cervixmj.laws.rate_feedback import C, PerArm
-from cervixmj.model import Arm
 from cervixmj.params import Params, defaults
-from cervixmj.simulation import law_step
-
-
-class Quarter:
-    """The quarter model on its engine, driven by hand (no simulation loop)."""
-
-    def __init__(self, p: Params, scenario: str = "pin"):
-        self.p, self.model = p, variants.get("quarter").build(p)
-        self.engine, self.arm = Single([self.model]), Arm.find(self.model)
-        c1, c2 = control.controlled(scenario)
-        self.g1, self.g2 = p.pin_gain * c1, p.slide_gain * c2
-
-    def set_inputs(self, t: float) -> None:
-        self.engine.ctrl[0, self.model.actuator("tip_traction").id] = 0.25 * control.traction_N(self.p, t)
-
-    def rate(self) -> float:
-        return float(self.engine.qvel[0, self.arm.p1] * control.M_PER_S_TO_CM_PER_H)
-
-    def set_springs(self, e: float) -> None:
-        self.model.jnt_stiffness[[self.arm.jnt_r1, self.arm.jnt_p1]] = self.g1 * e, self.g2 * e
-
-    def observe(self, t: float) -> Observation:
-        a, d = self.arm, self.engine.data
-        q = d.qpos[[a.r1, a.p1, a.p2, a.r2]][None, None]
-        qdot = d.qvel[[a.r1, a.p1, a.p2, a.r2]][None, None]
-        return Observation(np.array([t]), np.array([self.p.timestep_s]), q, qdot, np.zeros((1, 1)),
-                           np.zeros((1, 0)))
-
-    def run_law(self, scenario: str, steps: int, after_each=None) -> PerArm:
-        """The law in the loop for ``steps`` steps, as the simulation takes them."""
-        law = rate_feedback.LAW.start([self.p], scenario, 1)
-        springs = Springs.of(self.model, np.array([[self.arm.jnt_r1, self.arm.jnt_p1]]))
-        ids = np.ones(1, dtype=bool)
-        for n in range(1, steps + 1):
-            t = n * self.p.timestep_s
-            self.set_inputs(t)
-            self.engine.save(ids)
-            theta0 = float(self.engine.data.qpos[self.arm.r1])
-            k, failed, _ = law_step(self.engine, law, springs, lambda t=t: self.observe(t), ids)
-            assert not failed.any()
-            if after_each is not None:
-                after_each(law, k, theta0)
-        return law
 
 
 def run_naive(p: Params, hours: float) -> np.ndarray:

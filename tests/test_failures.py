@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from test_full_model import os_lumen_cm
+from conftest import os_lumen_cm
 
 from cervixmj import simulate, variants
 from cervixmj.batch import simulate_many
@@ -418,7 +418,7 @@ def test_a_run_that_crawls_in_substeps_fails_in_one_line():
     """A device that can never take a step whole splits every step to the finest substep:
     a rigid balloon whose contacts chattered took 497 s instead of about 2 s, and nothing
     warned. The loop's budget of MuJoCo steps per step stops it, saying what to change."""
-    from test_plugins import ToySphere, _SphereBinding
+    from conftest import ToySphere, _SphereBinding
 
     from cervixmj import devices
 

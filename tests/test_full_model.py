@@ -8,8 +8,9 @@ import json
 import mujoco
 import numpy as np
 import pytest
+from conftest import os_lumen_cm
 
-from cervixmj import kinematics, reference, simulate, variants
+from cervixmj import reference, simulate, variants
 from cervixmj.cli import main
 from cervixmj.devices import rigid_balloon
 from cervixmj.induction import Induction
@@ -19,13 +20,6 @@ from cervixmj.params import defaults
 ARMS = range(4)
 #: the whole model under the paper's law, as the quarter reference runs it
 RATE = defaults("full").replace(tissue_law="rate_feedback", max_time_h=10.0)
-
-
-def os_lumen_cm(dilation_cm: float, p=None) -> float:
-    """The os's narrowest opening at this dilation (the rims reach inside the link lines)."""
-    p = p or defaults("full")
-    return 200.0 * kinematics.os_lumen_radius(dilation_cm / 200.0, p.wall_thickness_m,
-                                              p.initial_opening_m, p.arm_radius_cm / 100.0)
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from test_full_model import os_lumen_cm
+from conftest import os_lumen_cm
 
 from cervixmj import simulate
 from cervixmj.cli import main

@@ -12,12 +12,11 @@ import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import pytest
+from conftest import ToySphere
 
 from cervixmj import devices, laws, variants
-from cervixmj.devices import Binding, Device, Marker
 from cervixmj.induction import Induction
 from cervixmj.laws import LawRun, Observation, Passive, TissueLaw
 from cervixmj.parameter import Bounds, param
@@ -25,61 +24,6 @@ from cervixmj.params import defaults
 from cervixmj.registry import PluginError
 
 RERUN = Path(sys.executable).with_name("rerun")
-
-
-# --- the toy device: a small sphere on the canal axis, pulled onto the os ------------------
-class _SphereBinding(Binding):
-    state_names = ("z_m",)
-    share = 1.0  # the catheter pulls the whole sphere
-
-    def __init__(self, model: mujoco.MjModel):
-        self.actuators = np.array([model.actuator("toy_pull").id])
-        self.z = int(model.jnt_qposadr[model.joint("toy_slide").id])
-
-    def state(self, qpos, sensordata):
-        return qpos[:, self.z:self.z + 1] + ToySphere.START_M
-
-    def check(self, state, t_s, p):
-        return "expelled" if state[0] < -p.cervix_length_cm / 100.0 else None
-
-    def columns(self, state):
-        return {"toy_z_cm": 100.0 * state[:, 0]}
-
-    def summary(self, state, held, columns, end_reason, end_s, p):
-        return {"toy_lowest_z_cm": float(columns["toy_z_cm"].min())}
-
-
-class ToySphere(Device):
-    """A 2 cm sphere on a slide along the canal axis, resting on the closed os."""
-
-    name = "toy_sphere"
-    events = ("expelled",)
-    label = Marker("Toy", "toy_sphere")
-    RADIUS_M = 0.01
-    START_M = RADIUS_M - 1e-5  # its centre, 10 um into the os's inner face
-
-    def fits(self, variant):
-        return variant.canal
-
-    def attach(self, spec, p, variant):
-        body = spec.worldbody.add_body(name="toy_sphere", pos=[0.0, 0.0, self.START_M])
-        body.add_joint(name="toy_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1], damping=100.0)
-        body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[self.RADIUS_M, 0, 0], mass=0.01,
-                      contype=0, conaffinity=2, condim=1, solref=[0.001, 1],
-                      solimp=[0.9999, 0.9999, 0.001, 0.5, 2], rgba=[0.3, 0.6, 0.9, 1])
-        spec.add_actuator(name="toy_pull", target="toy_slide", trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                          gear=[-1, 0, 0, 0, 0, 0], ctrlrange=[0.0, 100.0])
-
-    def bind(self, model, variant):
-        return _SphereBinding(model)
-
-    def record(self, rec, model, data):
-        import rerun as rr
-
-        rec.log("scene/toy", rr.Points3D([data.xpos[model.body("toy_sphere").id]], radii=self.RADIUS_M))
-
-    def overlay(self, run, t_s):
-        return f"Toy sphere at {np.interp(t_s, run['time_s'], run['toy_z_cm']):.2f} cm"
 
 
 # --- the toy law: a spring whose rest angle creeps toward the angle held (reads the state) -

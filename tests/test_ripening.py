@@ -3,7 +3,7 @@ and the traction modes it is judged with."""
 
 import numpy as np
 import pytest
-from test_controller import Quarter
+from conftest import Quarter
 
 from cervixmj import simulate
 from cervixmj.engine import Springs
