@@ -267,12 +267,24 @@ def extremes(model: str):
     return cases
 
 
+#: The extremes that do not finish, and how (docs/failures.md, "Extremes"); every other
+#: one must finish, bounded.
+NOT_FINISHED = {
+    "quarter": {("pin_damping", 0.01): "failed", ("armature_time_s", 0.0): "failed",
+                ("timestep_s", 1e-4): "refused"},
+    "full": {("wall_thickness_cm", 0.1): "refused", ("wall_thickness_cm", 10.0): "failed",
+             ("timestep_s", 1e-4): "refused", ("balloon_fill_ml", 200.0): "refused"},
+}
+
+
 @pytest.mark.parametrize("model", ["quarter", "full"])
 def test_every_range_extreme_finishes_bounded_or_fails_in_one_line(model):
     """Each parameter at each end of its range (the rest at their defaults, 0.5 h): either
     a finished run whose outputs are finite and inside the mechanism's bounds, or a
     RuntimeError of one line (the CLI's exit 1), or a ParameterError naming the limit it
-    hits (exit 2, before any work). Never a silently wrong result."""
+    hits (exit 2, before any work). Never a silently wrong result; and each extreme as
+    expected (NOT_FINISHED), not a majority of them: one that went from finished to failed
+    would pass a vote."""
     outcomes = {}
     for name, value in extremes(model):
         try:
@@ -298,7 +310,7 @@ def test_every_range_extreme_finishes_bounded_or_fails_in_one_line(model):
         assert (run["dilation_cm"] <= 2 * (l + s0) + 2 * tol).all(), (name, value)
         assert run.summary["max_closure_error_cm"] <= tol, (name, value)
         outcomes[(name, value)] = "ok"
-    assert sum(v == "ok" for v in outcomes.values()) > len(outcomes) / 2, outcomes
+    assert {k: v for k, v in outcomes.items() if v != "ok"} == NOT_FINISHED[model]
 
 
 def test_environment_keeps_no_stray_log(tmp_path):
