@@ -428,9 +428,11 @@ def _run_built(variant: variants.Variant, params: Sequence[Params], compiled: li
 
 #: A run may take this many MuJoCo steps per step on average (substeps and the law's
 #: probes), after SUBSTEP_GRACE to spare: the defaults take 1.0-2.5, a passage splits a few
-#: steps into up to 2048 substeps; a rigid balloon whose contacts chattered split every step
-#: to the finest, 1,658 MuJoCo steps per step, and took 497 s instead of about 2 s.
-MAX_MUJOCO_STEPS_PER_STEP = 64
+#: steps into up to 2048 substeps, the pear profile balloon (models/balloon_pear_30ml.csv)
+#: under rate feedback splits most of its steps, 124-171 on average, and runs in seconds; a
+#: rigid balloon whose contacts chattered split every step to the finest, 1,658 MuJoCo
+#: steps per step, and took 497 s instead of about 2 s.
+MAX_MUJOCO_STEPS_PER_STEP = 512
 SUBSTEP_GRACE = 32768
 
 
