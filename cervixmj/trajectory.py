@@ -101,9 +101,14 @@ def sample_times(end_time_s: float, interval_s: float) -> np.ndarray:
 
 
 def crossing_time(t: np.ndarray, x: np.ndarray, level: float) -> float:
-    """When ``x`` reached ``level`` within the last step (linear interpolation)."""
+    """When ``x`` reached ``level`` within the last step (linear interpolation), never
+    outside it: where the last step does not bracket the level (a quantity that is the
+    larger of two, as a balloon in rings' release), its end. An extrapolated time fell in
+    the recoil after release, and the trajectory's row there contradicted the summary."""
     (t0, t1), (x0, x1) = t[-2:], x[-2:]
-    return float(t0 + (level - x0) / (x1 - x0) * (t1 - t0)) if x1 != x0 else float(t1)
+    if x1 == x0:
+        return float(t1)
+    return float(min(max(t0 + (level - x0) / (x1 - x0) * (t1 - t0), t0), t1))
 
 
 def first_crossing_time(t: np.ndarray, x: np.ndarray, level: float) -> float:

@@ -1,6 +1,5 @@
 """The deformable balloon in rings (cervixmj/devices/balloon_rings.py), with real MuJoCo."""
 
-import math
 
 import mujoco
 import numpy as np
@@ -64,7 +63,7 @@ def test_the_section_at_a_level_and_the_bulb_above_it():
     assert at[0] == pytest.approx(d.max()) and excess[0] == pytest.approx(0.0, abs=1e-8)
     assert d.max() > at[1] > 0.0 and excess[1] == pytest.approx(d.max() - at[1])
     assert at[2] == 0.0 and excess[2] == pytest.approx(d.max())  # it lies all above the cut
-    assert excess[3] == -math.inf
+    assert excess[3] == -d.max()  # finite: minus its widest section (it logged -inf)
 
 
 def test_volume_stretch_holds_the_water_for_rings_alike():
@@ -103,3 +102,21 @@ def test_eighty_ml_in_eight_rings_squeezes_through_the_os(eighty_in_eight):
 def test_thirty_ml_in_three_rings_is_expelled():
     s = simulate(Induction(params(balloon_fill_ml=30.0, balloon_segments=3), "pin", "full")).summary
     assert s["end_reason"] == "expelled" and s["max_volume_error_pct"] <= 2.0
+
+
+def test_a_run_in_rings_that_goes_on_after_release_loads_as_it_was_saved(tmp_path):
+    """Its release time was extrapolated past the passage step (the larger of two crossings
+    does not bracket zero), into the recoil: the row there contradicted the summary's
+    dilation at expulsion by up to 0.2 cm, and render and record refused the run's own
+    folder. And once the balloon was all below the os its excess logged -inf."""
+    from cervixmj.outputs import load_run, write_run
+
+    p = defaults("full").replace(device="deformable_balloon", balloon_segments=8, max_time_h=1.5)
+    run = simulate(Induction(p, "pin", "full"))
+    s = run.summary
+    assert s["end_reason"] == "expelled"
+    at = np.interp(s["expulsion_time_h"] * 3600.0, run["time_s"], run["dilation_cm"])
+    assert at == pytest.approx(s["dilation_at_expulsion_cm"], abs=1e-9)
+    assert np.isfinite(run["balloon_excess_above_os_cm"]).all()
+    loaded = load_run(write_run(run, tmp_path / "run"))  # the loader's checks: refused before
+    assert loaded.summary["dilation_at_expulsion_cm"] == s["dilation_at_expulsion_cm"]

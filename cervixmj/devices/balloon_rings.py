@@ -81,8 +81,8 @@ def section_at(z_m: np.ndarray, diameter_m: np.ndarray, level_m: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
     """Per row of the latitudes' heights and diameters (rows x latitudes, from the south pole
     up) and a level per row: the balloon's diameter at that level, and how much wider its
-    widest section above the level is (<= 0: what is above narrows upwards; -inf once the
-    balloon is all below)."""
+    widest section above the level is (<= 0: what is above narrows upwards; once the balloon
+    is all below, minus its widest section: finite, for the log and the files)."""
     above = z_m > level_m[:, None]
     rows = np.arange(z_m.shape[0])
     first = np.argmax(above, axis=1)  # the lowest latitude above the level
@@ -93,7 +93,7 @@ def section_at(z_m: np.ndarray, diameter_m: np.ndarray, level_m: np.ndarray
     inside = above.any(axis=1) & (first > 0)  # the level cuts the balloon
     at_level = np.where(inside, d0 + u * (d1 - d0), 0.0)
     widest = np.max(np.where(above, diameter_m, -np.inf), axis=1)
-    return at_level, np.where(above.any(axis=1), widest - at_level, -np.inf)
+    return at_level, np.where(above.any(axis=1), widest - at_level, -diameter_m.max(axis=1))
 
 
 def tetra_volume(vert: np.ndarray, elem: np.ndarray) -> np.ndarray:
