@@ -100,6 +100,9 @@ def _bound(name: str, value: Any) -> Bound:
     spec = params_mod.PARAMS[name]
     if spec.bounds.choices or spec.bounds.text:
         raise ParameterError(f"[fit] {name}: not a number; only numeric parameters can be fitted")
+    if spec.bounds.integer:
+        raise ParameterError(f"[fit] {name}: a whole number (a count), which a least-squares fit "
+                             "cannot vary; set it in [base] or [runs]")
     if not (isinstance(value, list) and len(value) in (2, 3) and all(_number(v) for v in value)):
         raise ParameterError(f"[fit] {name} = {value!r}: must be [low, high] or [low, high, start]")
     low, high = float(value[0]), float(value[1])
@@ -157,8 +160,12 @@ def plan_from_config(cfg: Mapping[str, Any]) -> Plan:
     if not (isinstance(n_eval, int) and not isinstance(n_eval, bool) and 1 <= n_eval <= 10_000):
         raise ParameterError(f"[solver] max_evaluations = {n_eval!r}: must be an integer in [1, 10000]")
     plan = Plan(model, scenario, base, runs, fit, tuple(targets), n_eval)
-    for run in runs:  # every run's parameters valid at the start
-        plan.induction(run, [b.start for b in fit])
+    starts = {run: plan.induction(run, [b.start for b in fit]).params for run in runs}  # all valid
+    for b in fit:  # a parameter no run reads would come back at its start, "fitted"
+        if not any(params_mod.reads(p, b.name) for p in starts.values()):
+            p = next(iter(starts.values()))
+            raise ParameterError(f"[fit] {b.name}: no run reads it (the {model} model with device "
+                                 f"{p.device!r} and tissue_law {p.tissue_law!r}); fit what the runs use")
     return plan
 
 

@@ -67,6 +67,7 @@ class Bounds:
     lo_open: bool = False  # True: value must be > lo rather than >= lo
     choices: Collection[str] = ()  # a tuple, or a registry (its names as they are now)
     text: bool = False  # any string (a file path); checked by its owner
+    integer: bool = False  # a count: whole numbers only (no fit or sample varies it)
 
     def describe(self) -> str:
         if self.text:
@@ -76,11 +77,13 @@ class Bounds:
         left = "(" if self.lo_open else "["
         lo = "-inf" if self.lo is None else f"{self.lo:g}"
         hi = "inf" if self.hi is None else f"{self.hi:g}"
-        return f"in {left}{lo}, {hi}]"
+        return ("a whole number " if self.integer else "") + f"in {left}{lo}, {hi}]"
 
     def admits(self, value: Any) -> bool:
         if self.choices:
             return value in self.choices
+        if self.integer and value != int(value):
+            return False
         if self.lo is not None and (value < self.lo or (self.lo_open and value == self.lo)):
             return False
         return self.hi is None or value <= self.hi

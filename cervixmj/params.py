@@ -178,6 +178,19 @@ Params.__doc__ = ("Model, device, tissue-law and run parameters (``cervixmj para
 FIELDS = {f.name: f for f in dataclasses.fields(Params) if f.name in PARAMS}
 
 
+def reads(p: Params, name: str) -> bool:
+    """Whether a run of ``p`` reads parameter ``name``: a core one, its model variant's, its
+    device's or law's, or those of the device or law it derives from (the deformable balloon
+    reads the rigid balloon's)."""
+    owner = PARAMS[name].owner
+    if owner in ("core", p.variant):
+        return True
+    for registry, chosen in ((devices, p.device), (laws, p.tissue_law)):
+        if owner in registry.REGISTRY:
+            return isinstance(registry.get(chosen), type(registry.get(owner)))
+    return False
+
+
 def check_name(name: str) -> None:
     """Raise ParameterError for a name that is not a parameter, suggesting close ones."""
     if name not in PARAMS:

@@ -155,6 +155,9 @@ def parse_ranges(table: Mapping[str, Any], section: str, minimum: int) -> dict[s
         spec = params_mod.PARAMS[name]
         if spec.bounds.choices or spec.bounds.text:
             raise ParameterError(f"{section} {name}: not a number; a range needs a numeric parameter")
+        if spec.bounds.integer:
+            raise ParameterError(f"{section} {name}: a whole number (a count), which a sample's "
+                                 "range cannot vary; give its values in [grid]")
         if (not isinstance(r, list) or len(r) != 2
                 or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in r)
                 or not r[0] < r[1]):

@@ -120,3 +120,13 @@ def test_a_run_in_rings_that_goes_on_after_release_loads_as_it_was_saved(tmp_pat
     assert np.isfinite(run["balloon_excess_above_os_cm"]).all()
     loaded = load_run(write_run(run, tmp_path / "run"))  # the loader's checks: refused before
     assert loaded.summary["dilation_at_expulsion_cm"] == s["dilation_at_expulsion_cm"]
+
+
+def test_the_ring_count_is_a_whole_number_everywhere():
+    """A count (Bounds.integer): 2.5 is refused as it is given, and no fit or sample range
+    may vary it (a fit of [1, 12, 2] passed --check, then its runs were refused at 2.0000001)."""
+    from cervixmj.parameter import ParameterError
+
+    with pytest.raises(ParameterError, match=r"balloon_segments = 2.5: must be a whole number in \[1, 12\]"):
+        defaults("full").replace(device="deformable_balloon", balloon_segments=2.5)
+    assert defaults("full").replace(device="deformable_balloon", balloon_segments=3).balloon_segments == 3

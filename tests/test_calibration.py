@@ -93,6 +93,10 @@ def test_calibrate_recovers_known_parameters_from_synthetic_targets(tmp_path, sy
     ({"fit": {}}, "[fit] is empty"),
     ({"runs": {}}, "[runs] is empty"),
     ({"solver": {"max_evaluations": 0}}, "max_evaluations = 0"),
+    # a parameter no run reads came back at its start, "fitted" (the quarter has no balloon)
+    ({"fit": {"balloon_membrane_stiffness_N_per_m": [800.0, 4800.0]}},
+     "[fit] balloon_membrane_stiffness_N_per_m: no run reads it"),
+    ({"fit": {"balloon_segments": [1, 12, 2]}}, "a whole number (a count)"),  # passed --check
 ])
 def test_bad_calibration_files_are_refused_in_one_line_and_write_nothing(tmp_path, capsys, synthetic,
                                                                          change, fragment):

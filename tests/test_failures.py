@@ -555,6 +555,7 @@ def test_a_law_whose_springs_leave_their_range_fails_the_run(tmp_path, capsys):
 @pytest.mark.parametrize("text,fragment", [
     ("[grid]\npin_gain = [10, 20, 1" + "0" * 320 + "]\n", "too large for a number"),
     ("[sample]\nn = 2\nseed = -1\n[sample.ranges]\npin_gain = [1, 2]\n", "seed = -1"),
+    ("[sample]\nn = 4\nseed = 1\n[sample.ranges]\nballoon_segments = [1, 8]\n", "a whole number (a count)"),
 ])
 def test_more_malformed_sweep_files(tmp_path, capsys, text, fragment):
     cfg = tmp_path / "s.toml"

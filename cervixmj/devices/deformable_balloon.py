@@ -490,7 +490,7 @@ class DeformableBalloon(RigidBalloon):
               Bounds(0.0, 1e5, lo_open=True), OWNER),
         param("balloon_segments", 1, "", "deformable balloon: axial rings, each with its own width "
               "and the water shared between them (1: one spheroid; cervixmj/devices/balloon_rings.py)",
-              Bounds(1, 12), OWNER),
+              Bounds(1, 12, integer=True), OWNER),
     )
 
     def check(self, p: Params) -> None:
@@ -502,9 +502,6 @@ class DeformableBalloon(RigidBalloon):
                                  "is a spheroid of balloon_fill_ml (sphere or ellipsoid); a shape from a "
                                  "file is the rigid balloon's")
         super().check(p)
-        if p.balloon_segments != int(p.balloon_segments):
-            raise ParameterError(f"parameter balloon_segments = {p.balloon_segments:g}: must be a whole "
-                                 "number of rings in [1, 12]")
         if p.balloon_friction > 0.0:
             raise ParameterError(f"parameter balloon_friction = {p.balloon_friction:g}: the deformable "
                                  "balloon takes 0 only (with friction its runs chatter on the closed os)")
