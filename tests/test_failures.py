@@ -502,6 +502,16 @@ def test_a_number_of_more_digits_than_python_reads_is_refused(tmp_path, capsys):
     assert "cannot be read" in one_line_error(capsys, 2, ["simulate", "--check", "--config", long_name, *out])
 
 
+def test_the_largest_fill_a_refusal_names_is_taken(tmp_path, capsys):
+    """balloon_fill_ml = 106 was refused with "must be in [1, 106]" (the limit rounded up)."""
+    err = one_line_error(capsys, 2, ["simulate", "--check", "--model", "full", "--set",
+                                     "balloon_fill_ml=106", "--out", str(tmp_path / "o")])
+    most = re.search(r"must be in \[1, ([0-9.]+)\]", err).group(1)
+    assert float(most) < 106
+    assert main(["simulate", "--check", "--model", "full", "--set", f"balloon_fill_ml={most}",
+                 "--out", str(tmp_path / "o")]) == 0
+
+
 def test_a_toml_file_may_start_with_a_byte_order_mark(tmp_path, capsys):
     """Schedule CSVs took a UTF-8 BOM and TOML files were refused as "Invalid statement"."""
     cfg = tmp_path / "bom.toml"

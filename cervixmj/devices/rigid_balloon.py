@@ -97,7 +97,7 @@ def check_fits(p: Params) -> None:
         f"parameter balloon_fill_ml = {p.balloon_fill_ml:g}: a {200 * radial:.2f} cm wide balloon "
         f"does not fit the lower uterine segment (radius up to {UTERUS_ROOM:.3g} l = "
         f"{100 * room:.2f} cm); "
-        f"must be in [1, {most:.3g}] for this wall thickness and shape")
+        f"must be in [1, {math.floor(most * 10.0) / 10.0:g}] for this wall thickness and shape")
 
 
 def add_arm_sensors(spec: mujoco.MjSpec, variant: Variant) -> None:
