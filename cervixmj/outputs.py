@@ -429,8 +429,23 @@ def write_run(traj: Trajectory, out_dir: str | Path) -> Path:
             names = joint_names(variants.get(traj.model).spec(traj.params))
             columns = {"time_s": traj["time_s"], **dict(zip(names, traj.qpos.T))}
             atomic_write(new / "joint_positions.csv", csv_text(columns))
-        atomic_write(new / "summary.json", json.dumps(_jsonable(traj.summary), indent=2) + "\n")
+        atomic_write(new / "summary.json", json.dumps(_jsonable(_files_absolute(traj.summary)), indent=2)
+                     + "\n")
     return out
+
+
+def _files_absolute(summary: dict[str, Any]) -> dict[str, Any]:
+    """The summary with the files its parameters name (a schedule, a balloon's profile or
+    mesh) as absolute paths: a relative one was read against the folder render, record or
+    view ran in, and from another folder holding a file of that name it read another shape."""
+    from cervixmj.params import PARAMS
+
+    params = summary.get("params")
+    if not isinstance(params, dict):
+        return summary
+    files = {k: str(Path(v).resolve()) for k, v in params.items()
+             if k in PARAMS and PARAMS[k].bounds.text and isinstance(v, str) and v}
+    return {**summary, "params": {**params, **files}} if files else summary
 
 
 def load_run_with_motion(folder: str, verb: str, overridden: bool = False) -> Trajectory:

@@ -143,3 +143,25 @@ def test_bad_meshes_and_shapes_are_refused_in_one_line(tmp_path, capsys):
                  "--out", str(tmp_path / "r")]) == 2
     assert "the deformable balloon is a spheroid" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_a_saved_run_names_its_shape_file_absolutely(tmp_path, monkeypatch):
+    """A relative balloon_profile_file was kept as given, so render, record and view read
+    it against their own folder: from another folder holding a file of that name, another
+    shape."""
+    import json
+    from pathlib import Path
+
+    here, elsewhere = tmp_path / "here", tmp_path / "elsewhere"
+    here.mkdir()
+    elsewhere.mkdir()
+    shape = Path(__file__).resolve().parent.parent / "models" / "balloon_pear_30ml.csv"
+    (here / "shape.csv").write_bytes(shape.read_bytes())
+    (elsewhere / "shape.csv").write_text("z_cm,r_cm\n-1,0\n0,1\n1,0\n")  # a different shape
+    monkeypatch.chdir(here)
+    assert main(["simulate", "--model", "full", "--set", "balloon_shape=profile", "--set",
+                 "balloon_profile_file=shape.csv", "--set", "max_time_h=0.05", "--out", "run"]) == 0
+    saved = json.loads((here / "run" / "summary.json").read_text())["params"]["balloon_profile_file"]
+    assert saved == str(here / "shape.csv")
+    monkeypatch.chdir(elsewhere)
+    assert main(["record", "--run", str(here / "run"), "--out", str(elsewhere / "run.rrd")]) == 0
