@@ -80,7 +80,7 @@ def test_every_parameter_is_documented_with_unit_range_and_owner(capsys):
     rows = params.describe()
     assert {r[0] for r in rows} == set(params.FIELDS)
     for name, default, unit, allowed, owner, doc in rows:
-        assert doc and allowed.startswith(("in ", "one of", "a file")), name
+        assert doc and allowed.startswith(("in ", "a whole number in ", "one of", "a file")), name
         assert owner in ("core", *variants.REGISTRY, *devices.REGISTRY, *laws.REGISTRY), name
         assert not (isinstance(default, float) and math.isnan(default))
         suffix = name.rsplit("_", 1)[-1]
