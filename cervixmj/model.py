@@ -9,6 +9,7 @@ per arm in the full model.
 from __future__ import annotations
 
 import dataclasses
+import math
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -91,6 +92,13 @@ def apply_arm(spec: mujoco.MjSpec, p: Params, suffix: str = "") -> None:
     rot = p.armature_time_s * p.pin_damping
     for name, armature in (("R1", rot), ("R2", rot), ("P1", rot / l**2), ("P2", rot / l**2)):
         spec.joint(name + suffix).armature = armature
+    # The arm cannot turn past vertical (Eq. 4: theta in [0, pi/2], the opening at most
+    # s_init + l): a limit, nearly hard as the loop closure, active only there.
+    r1 = spec.joint("R1" + suffix)
+    r1.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+    quarter_turn = 90.0 if spec.compiler.degree else math.pi / 2.0  # (the MJCF's angle unit)
+    r1.range = [-quarter_turn, quarter_turn]
+    r1.solimp_limit = [0.9999, 0.9999, 0.001, 0.5, 2.0]
 
 
 def apply_options(spec: mujoco.MjSpec, p: Params) -> None:

@@ -123,6 +123,21 @@ def test_off_axis_pull_opens_the_side_it_pulls_towards(controller, timestep_s):
     assert np.abs(traj["balloon_y_cm"]).max() < 1e-3
 
 
+@pytest.mark.parametrize("angle_deg", [15.0, 20.0])
+def test_an_off_axis_pull_on_the_default_tissue_expels_without_an_arm_past_vertical(angle_deg):
+    """On the ripening tissue the arm the catheter pulls towards opened past vertical (the
+    opening radius beyond s_init + l: exit 1, at any step): the arm cannot turn past pi/2,
+    and R1's limit holds it there. Halving the step moves the 20 degree run by under 1 %."""
+    p = defaults("full").replace(traction_angle_deg=angle_deg)
+    runs = [simulate(Induction(p.replace(timestep_s=h), "pin", "full")) for h in (10.0, 5.0)]
+    for traj in runs:
+        assert traj.summary["end_reason"] == "expelled"
+        theta = np.stack([traj[f"theta_R1_rad_arm{k}"] for k in ARMS])
+        assert theta.max() <= np.pi / 2 + 1e-3
+    for name in ("expulsion_time_h", "dilation_after_expulsion_cm"):
+        assert runs[1].summary[name] == pytest.approx(runs[0].summary[name], rel=0.01), name
+
+
 def test_a_step_the_balloon_cannot_take_whole_is_split():
     """A 20 degree pull slides the balloon across the closed os into the uterine segment: in
     one whole 10 s step it sinks 1.2 mm into that wall (an error); split, its contacts hold.
