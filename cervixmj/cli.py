@@ -550,13 +550,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"cervixmj: error: {_capped(exc)}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # a failed run or no OpenGL: say why, write nothing more
+        if _is_interrupt(exc):
+            return _interrupted_line(args.command)
         print(f"cervixmj: run failed: {_capped(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        resumable = args.command in ("sweep", "sensitivity", "calibrate")
-        print("cervixmj: interrupted; " + ("run the same command again to resume" if resumable
-              else "files already complete are kept, nothing is half-written"), file=sys.stderr)
-        return 130
+        return _interrupted_line(args.command)
     except BrokenPipeError:  # `cervixmj params | head`: the reader has all it wanted
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python flushes stdout at exit)
         return 0
@@ -568,6 +567,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return 1
     except Exception as exc:
+        if _is_interrupt(exc):
+            return _interrupted_line(args.command)
         if os.environ.get("CERVIXMJ_DEBUG"):
             raise
         print(f"cervixmj: internal error: {type(exc).__name__}: {_capped(exc)} "
@@ -614,6 +615,29 @@ def _terminated(signum: int, frame: object) -> None:
     """SIGTERM (``kill``, a batch system's stop) ends a command as Ctrl-C does: whole files
     kept, nothing half-written, one line, exit 130."""
     raise KeyboardInterrupt
+
+
+def _interrupted_line(command: str) -> int:
+    resumable = command in ("sweep", "sensitivity", "calibrate")
+    print("cervixmj: interrupted; " + ("run the same command again to resume" if resumable
+          else "files already complete are kept, nothing is half-written"), file=sys.stderr)
+    return 130
+
+
+def _is_interrupt(exc: BaseException) -> bool:
+    """Ctrl-C or SIGTERM that reached a C call through ctypes (PyOpenGL's, rendering): ctypes
+    turns the KeyboardInterrupt raised while it converts an argument into an ArgumentError
+    naming it ("argument 1: KeyboardInterrupt: "), which read as an internal error."""
+    import ctypes
+
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, KeyboardInterrupt):
+            return True
+        if isinstance(seen, ctypes.ArgumentError) and "KeyboardInterrupt" in str(seen):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
 
 
 def console() -> None:

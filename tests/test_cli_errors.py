@@ -81,3 +81,20 @@ def test_python_dash_m_is_the_command_and_version_names_the_engine(tmp_path):
                           "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=60,
                          cwd=tmp_path)
     assert bad.returncode == 2 and bad.stderr.startswith("cervixmj: error: parameter pin_gain = -1")
+
+
+def test_an_interrupt_that_reached_a_c_call_through_ctypes_is_an_interrupt(tmp_path, capsys, monkeypatch):
+    """SIGTERM while rendering once landed inside a PyOpenGL call, where ctypes turned the
+    KeyboardInterrupt into "ArgumentError: argument 1: KeyboardInterrupt", reported as an
+    internal error (exit 1) instead of the interrupted line (exit 130). The command here
+    raises what ctypes raised then."""
+    import ctypes
+
+    from cervixmj import cli
+
+    def interrupted_in_c(args):
+        raise ctypes.ArgumentError("argument 1: KeyboardInterrupt: ")
+
+    monkeypatch.setitem(cli.COMMANDS, "simulate", interrupted_in_c)
+    assert main(["simulate", "--out", str(tmp_path / "o")]) == 130
+    assert capsys.readouterr().err.startswith("cervixmj: interrupted; ")
