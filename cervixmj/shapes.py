@@ -129,11 +129,28 @@ def _closed(name: str, path: str, vertices: np.ndarray, faces: np.ndarray, cross
                  float(np.hypot(v[:, 0], v[:, 1]).max()), float(-v[:, 2].min()), float(v[:, 2].max()))
 
 
+#: no shape file's point lies further than this from its origin (cm): a balloon's fits in the
+#: lower uterine segment (3 cm or so); 1e308 reached MuJoCo as non-finite vertices
+MAX_EXTENT_CM = 100.0
+
+
 def _stamp(path: str) -> tuple[str, float]:
+    """(path, mtime), the mtime -1 for a missing file and -2 for one that is not a regular
+    file (a folder, a FIFO, /dev/zero: "no such file" said the wrong thing)."""
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         return path, -1.0
+    if not p.is_file():
+        return path, -2.0
     return str(p.resolve()), p.stat().st_mtime
+
+
+def _missing(name: str, path: str, mtime: float) -> ParameterError | None:
+    if mtime == -1.0:
+        return _error(name, path, "no such file")
+    if mtime == -2.0:
+        return _error(name, path, "is not a regular file (a folder, pipe or device)")
+    return None
 
 
 def profile(path: str, name: str = "balloon_profile_file") -> Shape:
@@ -144,8 +161,8 @@ def profile(path: str, name: str = "balloon_profile_file") -> Shape:
 def _profile(path: str, mtime: float, name: str) -> Shape:
     """A profile's surface of revolution: rows of (z_cm, r_cm), z increasing, r >= 0; ends
     with r > 0 are closed by flat caps."""
-    if mtime < 0:
-        raise _error(name, path, "no such file")
+    if (missing := _missing(name, path, mtime)) is not None:
+        raise missing
     try:
         with open(path, newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(line for line in fh if not line.startswith("#")))
@@ -159,6 +176,9 @@ def _profile(path: str, mtime: float, name: str) -> Shape:
         raise _error(name, path, "has a non-numeric value") from None
     if zr.ndim != 2 or zr.shape[1] != 2 or len(zr) < 3 or not np.isfinite(zr).all():
         raise _error(name, path, "needs at least 3 rows of two finite numbers")
+    if np.abs(zr).max() > MAX_EXTENT_CM:
+        raise _error(name, path, f"a point {np.abs(zr).max():g} cm from the origin; a balloon's "
+                     f"lie within {MAX_EXTENT_CM:g} cm (the file is in cm)")
     z, r = zr[:, 0] / 100.0, zr[:, 1] / 100.0
     if not (np.diff(z) > 0).all():
         raise _error(name, path, "z_cm must increase from row to row (a single-valued profile)")
@@ -203,8 +223,8 @@ def mesh(path: str, name: str = "balloon_mesh_file") -> Shape:
 @functools.lru_cache(maxsize=16)
 def _mesh(path: str, mtime: float, name: str) -> Shape:
     """An STL or OBJ file, as MuJoCo reads it (repeated vertices welded), in cm."""
-    if mtime < 0:
-        raise _error(name, path, "no such file")
+    if (missing := _missing(name, path, mtime)) is not None:
+        raise missing
     if Path(path).suffix.lower() not in (".stl", ".obj"):
         raise _error(name, path, "must be an .stl or .obj file")
     spec = mujoco.MjSpec()

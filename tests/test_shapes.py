@@ -109,10 +109,14 @@ def test_a_pear_shaped_profile_sits_on_the_os_and_is_expelled(tmp_path):
     ("z_cm,r_cm\n0,0\n1,1\n2,0\n3,1\n4,0\n", "the radius is 0 inside"),
     ("z_cm,r_cm\n0,0\n3,4\n6,0\n", "does not fit the lower uterine segment"),
     (None, "no such file"),
+    ("z_cm,r_cm\n-1,0\n0,1e308\n1,0\n", "a point 1e+308 cm from the origin"),  # exit 1 before
+    ("folder", "is not a regular file"),  # "no such file" before
 ])
 def test_bad_profiles_are_refused_in_one_line(tmp_path, capsys, text, fragment):
     path = tmp_path / "p.csv"
-    if text is not None:
+    if text == "folder":
+        path.mkdir()
+    elif text is not None:
         path.write_text(text)
     out = tmp_path / "run"
     argv = ["simulate", "--model", "full", "--set", "balloon_shape=profile",
