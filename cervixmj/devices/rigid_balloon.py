@@ -189,7 +189,7 @@ class BalloonBinding(Binding):
         last = states[-1].copy()
         last[4] = states[:, 4].max()
         n = min(len(states), max(1, round(FORCE_WINDOW_S / substep_s)))
-        forces = np.r_[3, 5:states.shape[1]] if states.shape[1] > 5 else np.array([3])
+        forces = np.r_[3, 5:5 + len(self.per_arm)]  # (a subclass's columns follow: not forces)
         window = np.cumsum(np.vstack([np.zeros(len(forces)), states[:, forces]]), axis=0)
         last[forces] = ((window[n:] - window[:-n]) / n).max(axis=0)
         return last
