@@ -77,32 +77,31 @@ def stop_session(proc: subprocess.Popen) -> None:
     proc.communicate()
 
 
-def test_sigterm_while_simulating_ends_like_ctrl_c(tmp_path):
-    out = tmp_path / "run"
+def sigterm_ends_like_ctrl_c(out, wait) -> None:
+    """Start a slow simulate into ``out``, SIGTERM it once ``wait()`` returns, and require
+    Ctrl-C's ending: exit 130, the interrupted line, no traceback."""
     proc = start("simulate", *SLOW, "--out", str(out))
     try:
-        time.sleep(3.0)  # imported, simulating (the run takes seconds more)
+        wait()
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
     finally:
         stop_session(proc)
     assert proc.returncode == 130, err
     assert err.strip().splitlines()[-1] == INTERRUPTED and "Traceback" not in err
+
+
+def test_sigterm_while_simulating_ends_like_ctrl_c(tmp_path):
+    # imported, simulating (the run takes seconds more)
+    sigterm_ends_like_ctrl_c(tmp_path / "run", lambda: time.sleep(3.0))
     assert os.listdir(tmp_path) == []  # nothing written
 
 
 def test_sigterm_during_the_final_write_leaves_the_old_run_or_the_new_one(tmp_path):
     out = tmp_path / "run"
     assert main(["simulate", "--set", "max_time_h=0.2", "--out", str(out)]) == 0
-    proc = start("simulate", *SLOW, "--out", str(out))
-    try:
-        wait_for(lambda: temporaries(tmp_path), 120)  # writing the new run beside the old
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        stop_session(proc)
-    assert proc.returncode == 130, err
-    assert err.strip().splitlines()[-1] == INTERRUPTED and "Traceback" not in err
+    # writing the new run beside the old
+    sigterm_ends_like_ctrl_c(out, lambda: wait_for(lambda: temporaries(tmp_path), 120))
     assert os.listdir(tmp_path) == ["run"]  # no temporary file or folder left
     assert load_run(out).params.max_time_h in (0.2, 20.0)  # whole: it reads back
 
