@@ -253,14 +253,12 @@ def _check_joints(run: Trajectory, layout: Layout, names: list[str], where: str)
     t, p = run["time_s"], run.params
     ours = sampled(layout, p, _fake_log(layout, t, run.qpos, 0.0), t)[0]
     other = sampled(layout, p, _fake_log(layout, t, run.qpos, 1.0), t)[0]
-    tol = KINEMATIC_SHARE * (p.wall_thickness_cm + p.initial_opening_cm)
     for name, given in ours.items():
         if name == "time_s" or not np.array_equal(given, other[name]):
             continue  # (not of the joint positions alone)
         saved = run[name]
-        off = ~(np.abs(saved - given) <= tol + 1e-9 * np.abs(given))
-        if off.any():
-            i = int(np.argmax(off))
+        i = _first_off(saved, given, p)
+        if i is not None:
             raise ParameterError(
                 f"{where}: trajectory.csv row {i + 1} (t = {t[i]:.6g} s): {name} = {saved[i]:.6g}, but "
                 f"joint_positions.csv gives {given[i]:.6g} with the summary's parameters "
@@ -284,17 +282,22 @@ def _check_device_columns(run: Trajectory, layout: Layout, where: str) -> None:
     state = {fill: layout.binding.state(run.qpos[rows], np.full((len(rows), layout.model.nsensordata), fill))
              for fill in SENSOR_FILLS}
     ours, other = (layout.binding.columns(state[fill]) for fill in SENSOR_FILLS)
-    tol = KINEMATIC_SHARE * (p.wall_thickness_cm + p.initial_opening_cm)
     for name, given in ours.items():
         if not np.array_equal(given, other[name]):
             continue  # (of the sensors too: not saved)
-        saved = run[name][rows]
-        off = ~(np.abs(saved - given) <= tol + 1e-9 * np.abs(given))
-        if off.any():
-            i = int(rows[np.argmax(off)])
+        k = _first_off(run[name][rows], given, p)
+        if k is not None:
+            i = int(rows[k])
             raise ParameterError(f"{where}: trajectory.csv row {i + 1} (t = {t[i]:.6g} s): {name} = "
-                                 f"{run[name][i]:.6g}, but joint_positions.csv gives "
-                                 f"{given[np.argmax(off)]:.6g}")
+                                 f"{run[name][i]:.6g}, but joint_positions.csv gives {given[k]:.6g}")
+
+
+def _first_off(saved: np.ndarray, given: np.ndarray, p: params_mod.Params) -> int | None:
+    """The first row where a saved column is further than KINEMATIC_SHARE of the cervix width
+    from what the joint positions give (NaN counts as off), or None."""
+    tol = KINEMATIC_SHARE * (p.wall_thickness_cm + p.initial_opening_cm)
+    off = ~(np.abs(saved - given) <= tol + 1e-9 * np.abs(given))
+    return int(np.argmax(off)) if off.any() else None
 
 
 def _check_arm_means(run: Trajectory, where: str) -> None:
